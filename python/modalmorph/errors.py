@@ -1,0 +1,8 @@
+"""Exceptions raised by ModalMorph."""
+
+
+class ModalMorphError(ValueError):
+    """Bad input or parameters: the message names the problem and the fix.
+
+    Subclasses :class:`ValueError`, so callers that already catch ``ValueError`` keep working.
+    """

@@ -1,0 +1,177 @@
+"""Every engine option, its default, its unit and its check, in one place.
+
+The CLI, the VTK filters, the ParaView XML and the Slicer module all take their defaults from
+:data:`DEFAULTS`, so the engine's defaults are the only ones.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Optional, Tuple
+
+from .errors import ModalMorphError
+from .materials import MATERIALS, Material, material_from
+
+ELEMENTS = ("sclaroff", "axial")
+ASSIGNMENTS = ("global", "mutual")
+MASSES = ("lumped", "consistent")
+
+
+@dataclass(frozen=True)
+class Options:
+    """Engine parameters (lengths are relative to the node spacing, times to the model's period).
+
+    Attributes
+    ----------
+    element : {'sclaroff', 'axial'}
+        Sclaroff's isoparametric Gaussian element, or grouped linear axial (bar) elements.
+    sigma : float or None
+        Gaussian width for the Sclaroff element, in the input's length unit; None picks
+        ``sigma_factor`` times the mean nearest-neighbour spacing.
+    sigma_factor : float
+        Default sigma over the mean nearest-neighbour spacing, dimensionless.
+    material : str
+        Preset name (see :data:`modalmorph.MATERIALS`); ``E``, ``nu``, ``rho`` override it.
+    E, nu, rho : float or None
+        Young's modulus (Pa), Poisson's ratio, density (kg/m^3).
+    mass : {'lumped', 'consistent'}
+        Mass matrix of the axial elements (the Sclaroff element's mass is always consistent).
+    match_modes : int or None
+        Number of low-order non-rigid modes compared in matching; None picks a default from the
+        node counts.
+    assignment : {'global', 'mutual'}
+        One-to-one assignment (Hungarian) or the paper's mutual-best rule.
+    max_affinity : float
+        Matches whose affinity exceeds this multiple of the median matched affinity are rejected.
+    radius : float or None
+        Neighbourhood radius for unmatched nodes, input length unit; None: 2 x target spacing.
+    modes_fraction : float
+        Fraction of the model's modes kept in mode superposition, in (0, 1].
+    damping : (float, float)
+        Critical-damping ratios at the low and high end of the retained band.
+    k : float
+        Load stiffness, in units of the fundamental elastic eigenvalue (dimensionless).
+    cx, cv : float
+        Initial modal displacement as a fraction of the expected one (paper eq. 3), and initial
+        modal velocity as a multiple of the initial displacement (eq. 4), per time unit.
+    dt : float
+        Time step, in units of 1/omega_1 (the fundamental elastic angular frequency).
+    steps : int
+        Largest number of time steps (the morph has at most steps + 1 frames).
+    tol : float
+        Stop when no node moves more than tol x target bounding-box diagonal in one step and the
+        shape is within 5 tol of its equilibrium; 0 runs all steps.
+    dim : int or None
+        Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
+    """
+
+    element: str = "sclaroff"
+    sigma: Optional[float] = None
+    sigma_factor: float = 2.0
+    material: str = "polyethylene"
+    E: Optional[float] = None
+    nu: Optional[float] = None
+    rho: Optional[float] = None
+    mass: str = "lumped"
+    match_modes: Optional[int] = None
+    assignment: str = "global"
+    max_affinity: float = 4.0
+    radius: Optional[float] = None
+    modes_fraction: float = 0.75
+    damping: Tuple[float, float] = (0.005, 0.03)
+    k: float = 2.0
+    cx: float = 0.0
+    cv: float = 0.0
+    dt: float = 1.0
+    steps: int = 100
+    tol: float = 1e-3
+    dim: Optional[int] = None
+
+    def __post_init__(self) -> None:
+        _one_of("element", self.element, ELEMENTS)
+        _one_of("assignment", self.assignment, ASSIGNMENTS)
+        _one_of("mass", self.mass, MASSES)
+        if self.material not in MATERIALS:
+            _one_of("material", self.material, tuple(sorted(MATERIALS)))
+        self.material_value  # validates E, nu, rho
+        _positive("sigma", self.sigma, allow_none=True)
+        _positive("sigma_factor", self.sigma_factor, upper=20.0)
+        _positive("radius", self.radius, allow_none=True)
+        _positive("max_affinity", self.max_affinity, upper=1e6)
+        if self.match_modes is not None and (not _is_int(self.match_modes) or self.match_modes < 1):
+            raise ModalMorphError(f"match_modes must be a whole number >= 1, got {self.match_modes!r}")
+        if not (_finite(self.modes_fraction) and 0.0 < self.modes_fraction <= 1.0):
+            raise ModalMorphError(f"modes_fraction must lie in (0, 1], got {self.modes_fraction!r}")
+        if len(tuple(self.damping)) != 2:
+            raise ModalMorphError("damping takes two critical-damping ratios (low, high)")
+        for z in self.damping:
+            if not (_finite(z) and 0.0 <= z <= 10.0):
+                raise ModalMorphError(f"damping ratios must lie in [0, 10], got {tuple(self.damping)}")
+        _positive("k", self.k, upper=1e6, allow_zero=True)
+        for name in ("cx", "cv"):
+            v = getattr(self, name)
+            if not (_finite(v) and abs(v) <= 100.0):
+                raise ModalMorphError(f"{name} must be a finite number in [-100, 100], got {v!r}")
+        _positive("dt", self.dt, upper=1e4)
+        if not _is_int(self.steps) or not 1 <= self.steps <= 100000:
+            raise ModalMorphError(f"steps must be a whole number in [1, 100000], got {self.steps!r}")
+        if not (_finite(self.tol) and 0.0 <= self.tol < 1.0):
+            raise ModalMorphError(f"tol must lie in [0, 1), got {self.tol!r}")
+        if self.dim not in (None, 2, 3):
+            raise ModalMorphError(f"dim must be 2, 3 or None, got {self.dim!r}")
+
+    @property
+    def material_value(self) -> Material:
+        """The :class:`Material` these options describe."""
+        return material_from(self.material, self.E, self.nu, self.rho)
+
+    def to_dict(self) -> dict:
+        """JSON-serialisable parameters, with the material's resolved E, nu, rho."""
+        d = asdict(self)
+        d["damping"] = list(d["damping"])
+        m = self.material_value
+        d.update(E=m.E, nu=m.nu, rho=m.rho)
+        return d
+
+
+OPTION_NAMES = tuple(f.name for f in fields(Options))
+
+
+def make_options(**kwargs) -> Options:
+    """Options from keyword arguments; an unknown name is an error naming the valid ones."""
+    unknown = sorted(set(kwargs) - set(OPTION_NAMES))
+    if unknown:
+        raise ModalMorphError(f"unknown option{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
+                              f"valid options: {', '.join(OPTION_NAMES)}")
+    if "damping" in kwargs and kwargs["damping"] is not None:
+        try:
+            kwargs["damping"] = tuple(float(z) for z in kwargs["damping"])
+        except (TypeError, ValueError):
+            raise ModalMorphError("damping takes two critical-damping ratios (low, high)") from None
+    return Options(**{k: v for k, v in kwargs.items() if v is not None or k in ("sigma", "radius")})
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _finite(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _positive(name: str, v, upper: float = math.inf, allow_none: bool = False,
+              allow_zero: bool = False) -> None:
+    if v is None and allow_none:
+        return
+    ok = _finite(v) and (v >= 0 if allow_zero else v > 0) and v <= upper
+    if not ok:
+        bound = "[0" if allow_zero else "(0"
+        raise ModalMorphError(f"{name} must be a finite number in {bound}, {upper:g}], got {v!r}")
+
+
+def _one_of(name: str, v, choices: tuple) -> None:
+    if v not in choices:
+        raise ModalMorphError(f"{name} must be one of {', '.join(choices)}, got {v!r}")
+
+
+DEFAULTS = Options()

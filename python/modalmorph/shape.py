@@ -1,0 +1,191 @@
+"""Shapes: an (n, dim) point array with optional polyline / polygon connectivity, and its checks."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from .errors import ModalMorphError
+
+#: Smallest node count a model can be built on, per dimension.
+MIN_POINTS = {2: 4, 3: 5}
+
+
+@dataclass(frozen=True)
+class Shape:
+    """A 2D contour or a 3D surface sampled at nodes.
+
+    Parameters
+    ----------
+    points : (n, dim) float array
+        Node coordinates, any length unit (results scale with it).
+    lines : sequence of int arrays
+        Polylines (each an ordered list of node indices); a closed contour repeats its first index.
+    polys : sequence of int arrays
+        Polygons (triangles or larger, counter-clockwise or not) of a surface.
+    """
+
+    points: np.ndarray
+    lines: tuple = field(default=())
+    polys: tuple = field(default=())
+
+    @property
+    def n(self) -> int:
+        """Number of nodes."""
+        return int(self.points.shape[0])
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension, 2 or 3."""
+        return int(self.points.shape[1])
+
+    def edges(self) -> np.ndarray:
+        """Unique undirected edges (m, 2) of the polylines and polygon boundaries, sorted."""
+        pairs = []
+        for line in self.lines:
+            line = np.asarray(line, dtype=np.int64)
+            if line.size >= 2:
+                pairs.append(np.column_stack([line[:-1], line[1:]]))
+        for poly in self.polys:
+            poly = np.asarray(poly, dtype=np.int64)
+            if poly.size >= 2:
+                pairs.append(np.column_stack([poly, np.roll(poly, -1)]))
+        if not pairs:
+            return np.zeros((0, 2), dtype=np.int64)
+        e = np.sort(np.concatenate(pairs), axis=1)
+        e = e[e[:, 0] != e[:, 1]]
+        return np.unique(e, axis=0)
+
+    def triangles(self) -> np.ndarray:
+        """The polygons fanned into triangles, (t, 3) int."""
+        tris = []
+        for poly in self.polys:
+            poly = np.asarray(poly, dtype=np.int64)
+            for i in range(1, poly.size - 1):
+                tris.append((poly[0], poly[i], poly[i + 1]))
+        return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+
+
+def _as_index_arrays(cells: Sequence | None, n: int, what: str, name: str) -> tuple:
+    if cells is None:
+        return ()
+    if isinstance(cells, np.ndarray) and cells.ndim == 2:
+        cells = list(cells)
+    out = []
+    for c in cells:
+        c = np.asarray(c)
+        if c.size == 0:
+            continue
+        if not np.issubdtype(c.dtype, np.integer):
+            raise ModalMorphError(f"{name}: {what} must hold integer point indices")
+        if c.min() < 0 or c.max() >= n:
+            raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(c.max())}, "
+                                  f"but the shape has {n} points")
+        out.append(c.astype(np.int64))
+    return tuple(out)
+
+
+def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
+    """Coerce a Shape or an (n, 2|3) array-like into a validated :class:`Shape`.
+
+    Raises
+    ------
+    ModalMorphError
+        When the points are empty, too few, not finite, duplicated, or degenerate (all on one line,
+        or, in 3D, all in one plane: then the message says to use ``dim=2``).
+    """
+    if isinstance(obj, Shape):
+        pts, lines, polys = obj.points, obj.lines, obj.polys
+    else:
+        pts = obj
+    try:
+        pts = np.array(pts, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ModalMorphError(f"{name}: points must be a numeric (n, 2) or (n, 3) array ({exc})") from None
+    if pts.ndim != 2 or pts.shape[0] == 0:
+        if pts.size == 0:
+            raise ModalMorphError(f"{name} is empty: it has no points")
+        raise ModalMorphError(f"{name}: points must be an (n, 2) or (n, 3) array, got shape {pts.shape}")
+    if pts.shape[1] not in (2, 3):
+        raise ModalMorphError(f"{name}: points must have 2 or 3 coordinates, got {pts.shape[1]}")
+    bad = ~np.isfinite(pts).all(axis=1)
+    if bad.any():
+        i = int(np.flatnonzero(bad)[0])
+        raise ModalMorphError(f"{name}: point {i} has a NaN or infinite coordinate "
+                              f"({bad.sum()} such points); remove or repair them")
+    n, dim = pts.shape
+    if n < MIN_POINTS[dim]:
+        raise ModalMorphError(f"{name} has {n} point{'s' if n != 1 else ''}; "
+                              f"a {dim}D model needs at least {MIN_POINTS[dim]}")
+    _check_duplicates(pts, name)
+    _check_degenerate(pts, name)
+    return Shape(points=pts, lines=_as_index_arrays(lines, n, "lines", name),
+                 polys=_as_index_arrays(polys, n, "polys", name))
+
+
+def _check_duplicates(pts: np.ndarray, name: str) -> None:
+    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    tol = 1e-9 * diag if diag > 0 else 0.0
+    pairs = cKDTree(pts).query_pairs(max(tol, np.finfo(float).tiny), output_type="ndarray")
+    if len(pairs):
+        i, j = (int(v) for v in pairs[0])
+        raise ModalMorphError(
+            f"{name}: points {i} and {j} coincide ({len(pairs)} coincident pair"
+            f"{'s' if len(pairs) != 1 else ''}); merge duplicate points first "
+            "(modalmorph.merge_duplicates, vtkCleanPolyData or ParaView's Clean filter)")
+
+
+def _check_degenerate(pts: np.ndarray, name: str) -> None:
+    centred = pts - pts.mean(axis=0)
+    s = np.linalg.svd(centred, compute_uv=False)
+    if s[0] == 0 or s[1] <= 1e-9 * s[0]:
+        raise ModalMorphError(f"{name}: all points lie on one line; a contour or surface needs "
+                              "points spread in at least two directions")
+    if pts.shape[1] == 3 and s[2] <= 1e-9 * s[0]:
+        raise ModalMorphError(f"{name}: all points lie in one plane; treat it as a 2D contour "
+                              "(dim=2 / --dim 2)")
+
+
+def merge_duplicates(points: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """Merge points closer than ``tol`` (same unit as the points; 0 merges exact copies).
+
+    Returns
+    -------
+    unique : (u, dim) array
+        The kept points (each group's lowest index, in input order).
+    index : (n,) int array
+        For every input point, its row in ``unique``.
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = pts.shape[0]
+    pairs = cKDTree(pts).query_pairs(max(tol, np.finfo(float).tiny), output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    count, labels = connected_components(graph, directed=False)
+    first = np.full(count, n)
+    np.minimum.at(first, labels, np.arange(n))
+    order = np.argsort(first)
+    rank = np.empty(count, dtype=np.int64)
+    rank[order] = np.arange(count)
+    return pts[first[order]], rank[labels]
+
+
+def infer_dim(points: np.ndarray, dim: int | None = None) -> int:
+    """2 when the points are 2D or 3D with a constant last coordinate, else 3 (``dim`` overrides)."""
+    pts = np.asarray(points, dtype=np.float64)
+    if dim is not None:
+        if dim not in (2, 3):
+            raise ModalMorphError(f"dim must be 2 or 3, got {dim}")
+        if dim == 3 and pts.shape[1] == 2:
+            raise ModalMorphError("dim=3 was asked for 2D points")
+        return dim
+    if pts.ndim == 2 and pts.shape[1] == 3 and pts.shape[0] > 0:
+        z = pts[:, 2]
+        span = float(np.ptp(pts[:, :2], axis=0).max()) if pts.shape[0] > 1 else 0.0
+        if np.all(np.isfinite(z)) and float(np.ptp(z)) <= 1e-12 * max(span, 1.0):
+            return 2
+        return 3
+    return int(pts.shape[1]) if pts.ndim == 2 else 3

@@ -1,0 +1,1 @@
+"""Application-free parts of the ModalMorph Slicer module (importable without :mod:`slicer`)."""

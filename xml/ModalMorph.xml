@@ -1,0 +1,498 @@
+<?xml version="1.0"?>
+<!--
+  ServerManager configuration of the ModalMorph ParaView plugin, written by hand.
+  Both proxies are Python algorithms (modalmorph.filters) created by vtkSIPythonSourceProxy;
+  every property calls the algorithm's Set<Name> method. Property defaults must equal the
+  engine's (modalmorph.options.DEFAULTS): tests/test_filters_vtk.py checks them, the
+  enumerations and the documentation. The value standing for the engine's None ("automatic",
+  "from the preset") is listed in modalmorph.filters.PROPERTIES.
+-->
+<ServerManagerConfiguration>
+  <ProxyGroup name="filters">
+
+    <SourceProxy name="ModalMatchFilter" label="Modal Match Filter"
+                 class="modalmorph.filters.ModalMatchFilter" si_class="vtkSIPythonSourceProxy">
+      <Documentation short_help="Match the nodes of two shapes by their FEM modes."
+                     long_help="Modal matching of a source and a target contour or surface.">
+        Builds a finite-element model of each shape (Sclaroff's Gaussian element or linear axial
+        elements), computes its vibration modes and matches each source node to the target node
+        whose low-order modal displacements are closest. Output 0 (Matched Source) is the source
+        with point arrays MatchedTarget (index of the matched target point, -1 when unmatched)
+        and MatchAffinity (dimensionless, 0 is a perfect match). Output 1 (Match Lines) holds one
+        line per matched pair, from the source point to its target point, to show over both
+        shapes. Bad input (empty, NaN points, too few points, duplicates) is reported in the
+        output window and leaves the outputs empty.
+      </Documentation>
+
+      <InputProperty name="Source" port_index="0" command="SetInputConnection">
+        <ProxyGroupDomain name="groups">
+          <Group name="sources"/>
+          <Group name="filters"/>
+        </ProxyGroupDomain>
+        <DataTypeDomain name="input_type">
+          <DataType value="vtkPolyData"/>
+        </DataTypeDomain>
+        <Documentation>
+          The shape to match: a 2D contour (polylines, constant z) or a 3D triangulated surface.
+        </Documentation>
+      </InputProperty>
+
+      <InputProperty name="Target" port_index="1" command="SetInputConnection">
+        <ProxyGroupDomain name="groups">
+          <Group name="sources"/>
+          <Group name="filters"/>
+        </ProxyGroupDomain>
+        <DataTypeDomain name="input_type">
+          <DataType value="vtkPolyData"/>
+        </DataTypeDomain>
+        <Documentation>
+          The shape matched to: same dimension and length unit as the source; the node count may
+          differ.
+        </Documentation>
+      </InputProperty>
+
+      <StringVectorProperty name="Element" command="SetElement" number_of_elements="1"
+                            default_values="sclaroff">
+        <StringListDomain name="list">
+          <String value="sclaroff"/>
+          <String value="axial"/>
+        </StringListDomain>
+        <Documentation>
+          Finite element: sclaroff (Sclaroff's isoparametric Gaussian element, one element over
+          the whole shape) or axial (grouped linear bar elements along the edges).
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="Sigma" command="SetSigma" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Gaussian width of the Sclaroff element, in the input's length unit; 0 = automatic
+          (Sigma Factor times the mean nearest-neighbour spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="SigmaFactor" command="SetSigmaFactor" number_of_elements="1"
+                            default_values="2.0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0.01" max="20"/>
+        <Documentation>
+          Automatic sigma over the mean nearest-neighbour spacing, dimensionless, in (0, 20].
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Material" command="SetMaterial" number_of_elements="1"
+                            default_values="polyethylene">
+        <StringListDomain name="list">
+          <String value="polyethylene"/>
+          <String value="soft-tissue"/>
+          <String value="myocardium"/>
+          <String value="rubber"/>
+        </StringListDomain>
+        <Documentation>
+          Material preset: polyethylene (the paper's virtual material, E 0.2 GPa, nu 0.42),
+          soft-tissue (E 10 kPa, nu 0.45), myocardium (E 50 kPa, nu 0.49) or rubber (E 2 MPa,
+          nu 0.48). Youngs Modulus, Poissons Ratio and Density override it.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="YoungsModulus" command="SetYoungsModulus" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Young's modulus E, in Pa; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="PoissonsRatio" command="SetPoissonsRatio" number_of_elements="1"
+                            default_values="-1" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-1" max="0.499"/>
+        <Documentation>
+          Poisson's ratio nu, dimensionless, in (-1, 0.5); -1 = from the material preset (0 is a
+          valid ratio, so it cannot stand for "preset"). Use 0.49 for a nearly incompressible
+          tissue.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Density" command="SetDensity" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Density rho, in kg/m^3; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Mass" command="SetMass" number_of_elements="1"
+                            default_values="lumped" panel_visibility="advanced">
+        <StringListDomain name="list">
+          <String value="lumped"/>
+          <String value="consistent"/>
+        </StringListDomain>
+        <Documentation>
+          Mass matrix of the axial elements: lumped or consistent (the Sclaroff element's mass
+          is always consistent).
+        </Documentation>
+      </StringVectorProperty>
+
+      <IntVectorProperty name="Dimension" command="SetDimension" number_of_elements="1"
+                         default_values="0" panel_visibility="advanced">
+        <EnumerationDomain name="enum">
+          <Entry value="0" text="Auto"/>
+          <Entry value="2" text="2D"/>
+          <Entry value="3" text="3D"/>
+        </EnumerationDomain>
+        <Documentation>
+          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
+          shapes onto their x, y plane; 3D treats them as surfaces.
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="MatchModes" command="SetMatchModes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="200"/>
+        <Documentation>
+          Number of low-order non-rigid modes compared in matching; 0 = automatic (chosen from
+          the node counts).
+        </Documentation>
+      </IntVectorProperty>
+
+      <StringVectorProperty name="Assignment" command="SetAssignment" number_of_elements="1"
+                            default_values="global">
+        <StringListDomain name="list">
+          <String value="global"/>
+          <String value="mutual"/>
+        </StringListDomain>
+        <Documentation>
+          global: one-to-one assignment minimising the total affinity (Hungarian); mutual: the
+          paper's rule, a pair matches when each node is the other's best candidate.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="MaxAffinity" command="SetMaxAffinity" number_of_elements="1"
+                            default_values="4.0">
+        <DoubleRangeDomain name="range" min="0.01" max="1000000"/>
+        <Documentation>
+          Matches whose affinity exceeds this multiple of the median matched affinity are
+          rejected, dimensionless.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <OutputPort name="Matched Source" index="0"/>
+      <OutputPort name="Match Lines" index="1"/>
+
+      <PropertyGroup label="Model">
+        <Property name="Element"/>
+        <Property name="Sigma"/>
+        <Property name="SigmaFactor"/>
+        <Property name="Material"/>
+        <Property name="YoungsModulus"/>
+        <Property name="PoissonsRatio"/>
+        <Property name="Density"/>
+        <Property name="Mass"/>
+        <Property name="Dimension"/>
+      </PropertyGroup>
+      <PropertyGroup label="Matching">
+        <Property name="MatchModes"/>
+        <Property name="Assignment"/>
+        <Property name="MaxAffinity"/>
+      </PropertyGroup>
+
+      <Hints>
+        <ShowInMenu category="ModalMorph"/>
+      </Hints>
+    </SourceProxy>
+
+    <SourceProxy name="LagrangeMorphFilter" label="Lagrange Morph Filter"
+                 class="modalmorph.filters.LagrangeMorphFilter" si_class="vtkSIPythonSourceProxy">
+      <Documentation short_help="Morph a source shape into a target by Lagrange's equation."
+                     long_help="Physically based transitional shapes from a source to a target.">
+        Matches the two shapes by their FEM modes, then pulls every source node towards its
+        match (unmatched nodes towards a neighbourhood estimate) and integrates Lagrange's
+        equation of motion by mode superposition. The output is temporal: one time step per
+        integration step (model time units, see Time Step), so the animation toolbar plays the
+        morph; between steps the shape is interpolated linearly, outside the range it is
+        clamped. Point data: Displacement (vector from the source) and DistanceToTarget (from
+        each node to the point it is pulled to, input length unit). Field data: Time and the
+        frame's metrics MeanDistance, Hausdorff (over the target's bounding-box diagonal),
+        StrainEnergy, Matched and Converged. The solve is cached: moving the time slider does
+        not re-solve; changing an input or a property does. Bad input is reported in the output
+        window and leaves the output empty.
+      </Documentation>
+
+      <InputProperty name="Source" port_index="0" command="SetInputConnection">
+        <ProxyGroupDomain name="groups">
+          <Group name="sources"/>
+          <Group name="filters"/>
+        </ProxyGroupDomain>
+        <DataTypeDomain name="input_type">
+          <DataType value="vtkPolyData"/>
+        </DataTypeDomain>
+        <Documentation>
+          The shape the morph starts from: a 2D contour (polylines, constant z) or a 3D
+          triangulated surface. The output keeps its cells.
+        </Documentation>
+      </InputProperty>
+
+      <InputProperty name="Target" port_index="1" command="SetInputConnection">
+        <ProxyGroupDomain name="groups">
+          <Group name="sources"/>
+          <Group name="filters"/>
+        </ProxyGroupDomain>
+        <DataTypeDomain name="input_type">
+          <DataType value="vtkPolyData"/>
+        </DataTypeDomain>
+        <Documentation>
+          The shape the morph ends near: same dimension and length unit as the source; the node
+          count may differ.
+        </Documentation>
+      </InputProperty>
+
+      <StringVectorProperty name="Element" command="SetElement" number_of_elements="1"
+                            default_values="sclaroff">
+        <StringListDomain name="list">
+          <String value="sclaroff"/>
+          <String value="axial"/>
+        </StringListDomain>
+        <Documentation>
+          Finite element: sclaroff (Sclaroff's isoparametric Gaussian element, one element over
+          the whole shape) or axial (grouped linear bar elements along the edges).
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="Sigma" command="SetSigma" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Gaussian width of the Sclaroff element, in the input's length unit; 0 = automatic
+          (Sigma Factor times the mean nearest-neighbour spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="SigmaFactor" command="SetSigmaFactor" number_of_elements="1"
+                            default_values="2.0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0.01" max="20"/>
+        <Documentation>
+          Automatic sigma over the mean nearest-neighbour spacing, dimensionless, in (0, 20].
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Material" command="SetMaterial" number_of_elements="1"
+                            default_values="polyethylene">
+        <StringListDomain name="list">
+          <String value="polyethylene"/>
+          <String value="soft-tissue"/>
+          <String value="myocardium"/>
+          <String value="rubber"/>
+        </StringListDomain>
+        <Documentation>
+          Material preset: polyethylene (the paper's virtual material, E 0.2 GPa, nu 0.42),
+          soft-tissue (E 10 kPa, nu 0.45), myocardium (E 50 kPa, nu 0.49) or rubber (E 2 MPa,
+          nu 0.48). Youngs Modulus, Poissons Ratio and Density override it.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="YoungsModulus" command="SetYoungsModulus" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Young's modulus E, in Pa; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="PoissonsRatio" command="SetPoissonsRatio" number_of_elements="1"
+                            default_values="-1" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-1" max="0.499"/>
+        <Documentation>
+          Poisson's ratio nu, dimensionless, in (-1, 0.5); -1 = from the material preset (0 is a
+          valid ratio, so it cannot stand for "preset"). Use 0.49 for a nearly incompressible
+          tissue.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Density" command="SetDensity" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Density rho, in kg/m^3; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Mass" command="SetMass" number_of_elements="1"
+                            default_values="lumped" panel_visibility="advanced">
+        <StringListDomain name="list">
+          <String value="lumped"/>
+          <String value="consistent"/>
+        </StringListDomain>
+        <Documentation>
+          Mass matrix of the axial elements: lumped or consistent (the Sclaroff element's mass
+          is always consistent).
+        </Documentation>
+      </StringVectorProperty>
+
+      <IntVectorProperty name="Dimension" command="SetDimension" number_of_elements="1"
+                         default_values="0" panel_visibility="advanced">
+        <EnumerationDomain name="enum">
+          <Entry value="0" text="Auto"/>
+          <Entry value="2" text="2D"/>
+          <Entry value="3" text="3D"/>
+        </EnumerationDomain>
+        <Documentation>
+          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
+          shapes onto their x, y plane; 3D treats them as surfaces.
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="MatchModes" command="SetMatchModes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="200"/>
+        <Documentation>
+          Number of low-order non-rigid modes compared in matching; 0 = automatic (chosen from
+          the node counts).
+        </Documentation>
+      </IntVectorProperty>
+
+      <StringVectorProperty name="Assignment" command="SetAssignment" number_of_elements="1"
+                            default_values="global">
+        <StringListDomain name="list">
+          <String value="global"/>
+          <String value="mutual"/>
+        </StringListDomain>
+        <Documentation>
+          global: one-to-one assignment minimising the total affinity (Hungarian); mutual: the
+          paper's rule, a pair matches when each node is the other's best candidate.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="MaxAffinity" command="SetMaxAffinity" number_of_elements="1"
+                            default_values="4.0">
+        <DoubleRangeDomain name="range" min="0.01" max="1000000"/>
+        <Documentation>
+          Matches whose affinity exceeds this multiple of the median matched affinity are
+          rejected, dimensionless.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Radius" command="SetRadius" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Neighbourhood radius for the targets of unmatched nodes, in the input's length unit;
+          0 = automatic (twice the target's mean node spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="ModesFraction" command="SetModesFraction" number_of_elements="1"
+                            default_values="0.75">
+        <DoubleRangeDomain name="range" min="0.01" max="1"/>
+        <Documentation>
+          Fraction of the model's modes kept in mode superposition, in (0, 1]; fewer modes give
+          a smoother morph that ends farther from the target.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Damping" command="SetDamping" number_of_elements="2"
+                            default_values="0.005 0.03" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0 0" max="10 10"/>
+        <Documentation>
+          Critical-damping ratios at the low and the high end of the retained modes
+          (dimensionless, 1 is critical damping), in [0, 10].
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="LoadStiffness" command="SetLoadStiffness" number_of_elements="1"
+                            default_values="2.0">
+        <DoubleRangeDomain name="range" min="0" max="1000000"/>
+        <Documentation>
+          Stiffness k of the springs pulling the nodes to their targets, in units of the
+          fundamental elastic eigenvalue (dimensionless).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="InitialDisplacement" command="SetInitialDisplacement"
+                            number_of_elements="1" default_values="0.0"
+                            panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-100" max="100"/>
+        <Documentation>
+          Initial modal displacement cx, as a fraction of the expected one (paper eq. 3); 0
+          starts at the source shape.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="InitialVelocity" command="SetInitialVelocity"
+                            number_of_elements="1" default_values="0.0"
+                            panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-100" max="100"/>
+        <Documentation>
+          Initial modal velocity cv, as a multiple of the initial displacement per time unit
+          (paper eq. 4).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="TimeStep" command="SetTimeStep" number_of_elements="1"
+                            default_values="1.0">
+        <DoubleRangeDomain name="range" min="0.001" max="10000"/>
+        <Documentation>
+          Integration time step dt, in units of 1/omega_1 (omega_1: the fundamental elastic
+          angular frequency); the output's time steps are multiples of it.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <IntVectorProperty name="Steps" command="SetSteps" number_of_elements="1"
+                         default_values="100">
+        <IntRangeDomain name="range" min="1" max="100000"/>
+        <Documentation>
+          Largest number of time steps; the morph has at most Steps + 1 frames (fewer when it
+          converges first, see Tolerance).
+        </Documentation>
+      </IntVectorProperty>
+
+      <DoubleVectorProperty name="Tolerance" command="SetTolerance" number_of_elements="1"
+                            default_values="0.001">
+        <DoubleRangeDomain name="range" min="0" max="0.999"/>
+        <Documentation>
+          Stop when no node moves more than Tolerance times the target's bounding-box diagonal
+          in one step and the shape is within 5 Tolerance of its equilibrium; 0 runs all steps.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="TimestepValues" repeatable="1" information_only="1">
+        <TimeStepsInformationHelper/>
+        <Documentation>
+          The morph's frame times (read only), one per integration step.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <PropertyGroup label="Model">
+        <Property name="Element"/>
+        <Property name="Sigma"/>
+        <Property name="SigmaFactor"/>
+        <Property name="Material"/>
+        <Property name="YoungsModulus"/>
+        <Property name="PoissonsRatio"/>
+        <Property name="Density"/>
+        <Property name="Mass"/>
+        <Property name="Dimension"/>
+      </PropertyGroup>
+      <PropertyGroup label="Matching">
+        <Property name="MatchModes"/>
+        <Property name="Assignment"/>
+        <Property name="MaxAffinity"/>
+      </PropertyGroup>
+      <PropertyGroup label="Dynamics">
+        <Property name="Radius"/>
+        <Property name="ModesFraction"/>
+        <Property name="Damping"/>
+        <Property name="LoadStiffness"/>
+        <Property name="InitialDisplacement"/>
+        <Property name="InitialVelocity"/>
+        <Property name="TimeStep"/>
+        <Property name="Steps"/>
+        <Property name="Tolerance"/>
+      </PropertyGroup>
+
+      <Hints>
+        <ShowInMenu category="ModalMorph"/>
+      </Hints>
+    </SourceProxy>
+
+  </ProxyGroup>
+</ServerManagerConfiguration>

@@ -48,7 +48,8 @@ class Options:
     modes_fraction : float
         Fraction of the model's modes kept in mode superposition, in (0, 1].
     damping : (float, float)
-        Critical-damping ratios at the low and high end of the retained band.
+        Critical-damping ratios at the low and high end of the retained band (the paper's
+        0.005-0.03 rings for hundreds of steps around the target; see the README).
     k : float
         Load stiffness, in units of the fundamental elastic eigenvalue (dimensionless).
     cx, cv : float
@@ -67,7 +68,7 @@ class Options:
 
     element: str = "sclaroff"
     sigma: Optional[float] = None
-    sigma_factor: float = 2.0
+    sigma_factor: float = 3.0
     material: str = "polyethylene"
     E: Optional[float] = None
     nu: Optional[float] = None
@@ -78,7 +79,7 @@ class Options:
     max_affinity: float = 4.0
     radius: Optional[float] = None
     modes_fraction: float = 0.75
-    damping: Tuple[float, float] = (0.005, 0.03)
+    damping: Tuple[float, float] = (0.7, 1.0)
     k: float = 2.0
     cx: float = 0.0
     cv: float = 0.0

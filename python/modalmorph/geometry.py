@@ -1,0 +1,90 @@
+"""Small geometric helpers: normalisation, spacing, similarity transforms, distances."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from .errors import ModalMorphError
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A normalising frame: x_normalised = (x - centre) / scale."""
+
+    centre: np.ndarray
+    scale: float
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """Coordinates in this frame."""
+        return (x - self.centre) / self.scale
+
+    def undo(self, x: np.ndarray) -> np.ndarray:
+        """Coordinates back in the input's unit."""
+        return x * self.scale + self.centre
+
+
+def frame_of(points: np.ndarray) -> Frame:
+    """Centroid and RMS distance to it: the frame in which a shape has unit size."""
+    centre = points.mean(axis=0)
+    scale = float(np.sqrt(np.mean(np.sum((points - centre) ** 2, axis=1))))
+    return Frame(centre=centre, scale=scale)
+
+
+def mean_spacing(points: np.ndarray) -> float:
+    """Mean distance from each point to its nearest neighbour, in the points' unit."""
+    d, _ = cKDTree(points).query(points, k=2)
+    return float(np.mean(d[:, 1]))
+
+
+def bbox_diagonal(points: np.ndarray) -> float:
+    """Length of the diagonal of the axis-aligned bounding box."""
+    return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+@dataclass(frozen=True)
+class Similarity:
+    """y = scale * rotation @ x + translation."""
+
+    rotation: np.ndarray
+    scale: float
+    translation: np.ndarray
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """Transform points (m, dim)."""
+        return self.scale * x @ self.rotation.T + self.translation
+
+
+def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> Similarity:
+    """Least-squares similarity (Horn's closed form; Umeyama's scale) taking x onto y.
+
+    3D uses :meth:`scipy.spatial.transform.Rotation.align_vectors`; 2D the closed-form angle
+    (align_vectors on a plane could return a reflection as a 3D turn-over).
+    """
+    if len(x) < 2:
+        raise ModalMorphError("a similarity transform needs at least 2 matched pairs")
+    cx, cy = x.mean(axis=0), y.mean(axis=0)
+    a, b = x - cx, y - cy
+    if x.shape[1] == 2:
+        angle = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
+        c, s = np.cos(angle), np.sin(angle)
+        R = np.array([[c, -s], [s, c]])
+    else:
+        R = Rotation.align_vectors(b, a)[0].as_matrix()
+    ra = a @ R.T
+    denom = float(np.sum(a * a))
+    scale = float(np.sum(ra * b) / denom) if with_scale and denom > 0 else 1.0
+    if not np.isfinite(scale) or scale <= 0:
+        scale = 1.0
+    return Similarity(rotation=R, scale=scale, translation=cy - scale * cx @ R.T)
+
+
+def symmetric_distances(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = None) -> tuple[float, float]:
+    """Mean symmetric nearest-point distance and Hausdorff distance between two point sets."""
+    tree_b = cKDTree(b) if tree_b is None else tree_b
+    dab, _ = tree_b.query(a)
+    dba, _ = cKDTree(a).query(b)
+    mean = 0.5 * (float(dab.mean()) + float(dba.mean()))
+    return mean, max(float(dab.max()), float(dba.max()))

@@ -1,0 +1,166 @@
+"""Modal matching: node correspondences from the nodes' displacements in the low-order modes.
+
+The paper's affinity Z_ij = ||u1_i - u2_j||^2 + ||v1_i - v2_j||^2 (+ w) compares the two shapes'
+mode shapes node by node.  Taken literally it fails on differently sampled shapes: each
+eigenvector's sign is arbitrary, near-degenerate modes come out as arbitrary rotations of each
+other, and the displacement vectors turn with the shape.  ModalMorph therefore compares
+*aligned* features (see ``docs/method.md``):
+
+1. each mode is scaled to unit RMS nodal displacement, so node counts and densities cancel;
+2. modes are grouped into blocks of near-degenerate eigenvalues (a gap in both spectra ends one);
+3. an orthogonal transform per block (sign flips for single modes) and the rotation between the
+   shapes are fitted alternately with the correspondences (orthogonal Procrustes and Horn),
+   starting from nearest points of the two normalised shapes;
+4. the correspondences are a one-to-one assignment on Z (Hungarian, the Tavares-Bastos
+   improvement) or the paper's mutual-best rule; matches with an affinity far above the median
+   are rejected as unreliable.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import orthogonal_procrustes
+from scipy.optimize import linear_sum_assignment
+from scipy.spatial import cKDTree
+
+from .geometry import fit_similarity
+from .modes import Modes
+
+#: Relative eigenvalue gap that separates two blocks of modes (in both spectra).
+BLOCK_GAP = 0.05
+#: Most alternations of correspondence and alignment.
+MAX_ITERATIONS = 12
+
+
+@dataclass(frozen=True)
+class ModalMatch:
+    """Correspondences in normalised coordinates, before they are turned into a public Match."""
+
+    target_index: np.ndarray
+    affinity: np.ndarray
+    info: dict
+
+
+def features(modes: Modes, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``count`` lowest non-rigid modes as node features (n, dim, p), unit RMS per mode."""
+    idx = modes.elastic[:count]
+    F = modes.vectors[:, :, idx].copy()
+    rms = np.sqrt(np.mean(np.sum(F ** 2, axis=1), axis=0))
+    F /= np.where(rms > 0, rms, 1.0)
+    return F, modes.values[idx]
+
+
+def blocks(values1: np.ndarray, values2: np.ndarray, gap: float = BLOCK_GAP) -> list[slice]:
+    """Split mode indices 0..p-1 into runs separated by a relative gap in both spectra."""
+    p = min(values1.size, values2.size)
+    edges = [0]
+    for k in range(p - 1):
+        r1 = values1[k + 1] / max(values1[k], np.finfo(float).tiny)
+        r2 = values2[k + 1] / max(values2[k], np.finfo(float).tiny)
+        if min(r1, r2) > 1.0 + gap:
+            edges.append(k + 1)
+    edges.append(p)
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def affinity(F1: np.ndarray, F2: np.ndarray) -> np.ndarray:
+    """Z_ij = sum over modes and components of (F1_i - F2_j)^2, divided by the mode count."""
+    a = F1.reshape(F1.shape[0], -1)
+    b = F2.reshape(F2.shape[0], -1)
+    Z = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
+    return np.maximum(Z, 0.0) / F1.shape[2]
+
+
+def aligned(F2: np.ndarray, rotation: np.ndarray, block_maps: list[np.ndarray],
+            runs: list[slice]) -> np.ndarray:
+    """Target features turned into the source's frame and mixed by each block's transform."""
+    G = np.einsum("ba,nbp->nap", rotation, F2)          # rotation^T applied to each vector
+    out = np.empty_like(G)
+    for run, Q in zip(runs, block_maps):
+        out[:, :, run] = G[:, :, run] @ Q
+    return out
+
+
+def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray,
+                   runs: list[slice]) -> list[np.ndarray]:
+    """Orthogonal Q per block minimising sum over pairs of ||F1_i - F2r_j Q||^2 (Procrustes)."""
+    maps = []
+    for run in runs:
+        a = F2r[j][:, :, run].reshape(-1, run.stop - run.start)
+        b = F1[i][:, :, run].reshape(-1, run.stop - run.start)
+        maps.append(orthogonal_procrustes(a, b)[0])
+    return maps
+
+
+def assign(Z: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs (rows, cols): one-to-one assignment ('global') or mutual best ('mutual')."""
+    if rule == "global":
+        return linear_sum_assignment(Z)
+    best_col = np.argmin(Z, axis=1)
+    best_row = np.argmin(Z, axis=0)
+    rows = np.flatnonzero(best_row[best_col] == np.arange(Z.shape[0]))
+    return rows, best_col[rows]
+
+
+def reliable(z: np.ndarray, max_affinity: float) -> np.ndarray:
+    """Mask of pairs whose affinity is at most ``max_affinity`` times the median pair affinity."""
+    if z.size == 0:
+        return np.zeros(0, dtype=bool)
+    med = float(np.median(z))
+    return z <= max_affinity * med if med > 0 else z <= med
+
+
+def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
+    """Alternate correspondences and alignment from a start rotation; (Z, rows, cols, rotation, its)."""
+    dim = X1.shape[1]
+    # Start: each target node paired with the nearest source node once turned by ``rotation``.
+    _, i0 = cKDTree(X1).query(X2 @ rotation)
+    j0 = np.arange(X2.shape[0])
+    maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs], runs),
+                          i0, j0, runs)
+    previous = None
+    for iteration in range(1, iterations + 1):
+        Z = affinity(F1, aligned(F2, rotation, maps, runs))
+        rows, cols = assign(Z, rule)
+        keep = reliable(Z[rows, cols], max_affinity)
+        rows, cols = rows[keep], cols[keep]
+        key = (rows.tobytes(), cols.tobytes())
+        if key == previous or rows.size < dim + 1:
+            break
+        previous = key
+        rotation = fit_similarity(X1[rows], X2[cols]).rotation
+        maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
+    return Z, rows, cols, rotation, iteration
+
+
+def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
+                rule: str = "global", max_affinity: float = 4.0) -> ModalMatch:
+    """Match normalised shapes X1 (n1, dim) and X2 (n2, dim) through their modes.
+
+    The alternation starts from the normalised shapes as they are (centred, unit size): it recovers
+    rotations up to about 45 degrees; a near-symmetric shape turned further is ambiguous to any
+    matcher, and must be pre-aligned.
+
+    Parameters
+    ----------
+    count : int
+        Number of low-order non-rigid modes compared.
+    rule : {'global', 'mutual'}
+        Assignment rule.
+    max_affinity : float
+        Rejection threshold, a multiple of the median affinity of the assigned pairs.
+    """
+    count = int(min(count, modes1.elastic.size, modes2.elastic.size))
+    F1, l1 = features(modes1, count)
+    F2, l2 = features(modes2, count)
+    runs = blocks(l1, l2)
+    Z, rows, cols, rotation, iteration = _alternate(X1, X2, F1, F2, runs, np.eye(X1.shape[1]), rule,
+                                                    max_affinity, MAX_ITERATIONS)
+    target_index = np.full(X1.shape[0], -1, dtype=np.int64)
+    target_index[rows] = cols
+    aff = np.min(Z, axis=1)
+    aff[rows] = Z[rows, cols]
+    info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
+                assignment=rule)
+    return ModalMatch(target_index=target_index, affinity=aff, info=info)

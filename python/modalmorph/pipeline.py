@@ -1,0 +1,228 @@
+"""The public entry points :func:`match` and :func:`morph`: shapes in, correspondences and
+transitional shapes out.  Everything here is orchestration; the numerics live in the modules it
+calls."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .axial import bar_edges
+from .dynamics import integrate
+from .errors import ModalMorphError
+from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, symmetric_distances
+from .matching import ModalMatch, modal_match
+from .modes import Modes, axial_modes, gaussian_modes
+from .options import Options, make_options
+from .results import Match, Morph
+from .shape import Shape, as_shape, infer_dim
+from .unmatched import node_targets
+
+Progress = Optional[Callable[[float, str], None]]
+
+#: Largest Sclaroff model (nodes x dim) solved densely by default; beyond it the eigensolve alone
+#: takes minutes and gigabytes, so the engine refuses with a message instead of hanging.
+DENSE_SCLAROFF_DOF_LIMIT = 9000
+
+
+@dataclass
+class _Models:
+    """Both shapes, their normalising frames, and their modes."""
+
+    source: Shape
+    target: Shape
+    frame1: Frame
+    frame2: Frame
+    X1: np.ndarray
+    X2: np.ndarray
+    modes1: Modes
+    modes2: Modes
+    sigma: Optional[float]
+
+
+def _points_of(obj) -> np.ndarray:
+    return np.asarray(obj.points if isinstance(obj, Shape) else obj, dtype=np.float64)
+
+
+def _in_dim(obj, dim: int, name: str) -> Shape:
+    if isinstance(obj, Shape):
+        return as_shape(Shape(obj.points[:, :dim], obj.lines, obj.polys), name=name)
+    pts = _points_of(obj)
+    return as_shape(pts[:, :dim] if pts.ndim == 2 else pts, name=name)
+
+
+def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Shape]:
+    """Validated source and target in one common dimension (constant z counts as 2D)."""
+    p1, p2 = _points_of(source), _points_of(target)
+    for p, name in ((p1, "source"), (p2, "target")):
+        if p.size == 0:
+            raise ModalMorphError(f"{name} is empty: it has no points")
+        if p.ndim != 2 or p.shape[1] not in (2, 3):
+            raise ModalMorphError(f"{name}: points must be an (n, 2) or (n, 3) array, got shape {p.shape}")
+    d1, d2 = infer_dim(p1, dim), infer_dim(p2, dim)
+    if d1 != d2:
+        raise ModalMorphError(f"the source is {d1}D and the target {d2}D; give two contours or two "
+                              "surfaces (dim=2 projects both onto their x, y plane)")
+    return _in_dim(source, d1, "source"), _in_dim(target, d1, "target")
+
+
+def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float]) -> Modes:
+    material = opts.material_value
+    if opts.element == "sclaroff":
+        dof = X.shape[0] * X.shape[1]
+        if dof > DENSE_SCLAROFF_DOF_LIMIT:
+            raise ModalMorphError(
+                f"a Sclaroff model of {X.shape[0]} nodes has {dof} degrees of freedom; the dense "
+                f"solve (about {8 * dof * dof * 4 / 1e9:.1f} GB, minutes) exceeds the limit of "
+                f"{DENSE_SCLAROFF_DOF_LIMIT}; use element='axial' or decimate the shape")
+        return gaussian_modes(X, sigma, material)
+    return axial_modes(X, bar_edges(Shape(X, shape.lines, shape.polys)), material, opts.mass)
+
+
+def default_match_modes(modes1: Modes, modes2: Modes, dim: int) -> int:
+    """Low-order modes compared by default: enough to tell nodes apart, few enough to be stable
+    under resampling and deformation (measured on the synthetic pairs, see the README)."""
+    available = min(modes1.elastic.size, modes2.elastic.size)
+    return int(max(1, min(available, 32 if dim == 2 else 24)))
+
+
+def _tick(progress: Progress, fraction: float, message: str) -> None:
+    if progress is not None:
+        progress(float(fraction), message)
+
+
+def _build(source, target, opts: Options, progress: Progress, timings: dict) -> _Models:
+    t0 = time.perf_counter()
+    S, T = prepare_shapes(source, target, opts.dim)
+    f1, f2 = frame_of(S.points), frame_of(T.points)
+    X1, X2 = f1.apply(S.points), f2.apply(T.points)
+    sigma = None
+    if opts.element == "sclaroff":
+        sigma = (opts.sigma / f1.scale if opts.sigma is not None
+                 else opts.sigma_factor * max(mean_spacing(X1), mean_spacing(X2)))
+    timings["model"] = time.perf_counter() - t0
+    _tick(progress, 0.05, "source modes")
+    t0 = time.perf_counter()
+    modes1 = _modes(S, X1, opts, sigma)
+    _tick(progress, 0.35, "target modes")
+    modes2 = _modes(T, X2, opts, sigma)
+    timings["modes"] = time.perf_counter() - t0
+    return _Models(S, T, f1, f2, X1, X2, modes1, modes2, sigma)
+
+
+def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
+    _tick(progress, 0.65, "modal matching")
+    t0 = time.perf_counter()
+    count = opts.match_modes or default_match_modes(models.modes1, models.modes2, models.X1.shape[1])
+    mm = modal_match(models.X1, models.X2, models.modes1, models.modes2, count, opts.assignment,
+                     opts.max_affinity)
+    m = mm.target_index >= 0
+    if np.count_nonzero(m) < models.X1.shape[1] + 1:
+        raise ModalMorphError(f"only {int(np.count_nonzero(m))} nodes could be matched; the shapes "
+                              "are too different for modal matching (try more match_modes, a larger "
+                              "max_affinity, or assignment='global')")
+    sim = fit_similarity(models.source.points[m], models.target.points[mm.target_index[m]])
+    info = dict(mm.info, sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
+                source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2))
+    timings["matching"] = time.perf_counter() - t0
+    match = Match(target_index=mm.target_index, affinity=mm.affinity, rotation=sim.rotation,
+                  scale=sim.scale, translation=sim.translation, info=info)
+    return match, mm
+
+
+def _mode_info(modes: Modes) -> dict:
+    return dict(modes.info, count=modes.count)
+
+
+def match(source, target, progress: Progress = None, **options) -> Match:
+    """Modal matching of two shapes.
+
+    Parameters
+    ----------
+    source, target : Shape or (n, 2|3) array-like
+        The shapes, in one length unit; node counts may differ.
+    progress : callable, optional
+        ``progress(fraction, message)`` is called as the stages advance.
+    **options
+        Engine options, see :class:`modalmorph.options.Options`.
+
+    Returns
+    -------
+    Match
+    """
+    opts = make_options(**options)
+    timings: dict = {}
+    models = _build(source, target, opts, progress, timings)
+    result, _ = _match(models, opts, progress, timings)
+    _tick(progress, 1.0, "done")
+    return Match(result.target_index, result.affinity, result.rotation, result.scale,
+                 result.translation, dict(result.info, timings=timings, params=opts.to_dict()))
+
+
+def morph(source, target, progress: Progress = None, **options) -> Morph:
+    """Transitional shapes from ``source`` to ``target`` by Lagrange's equation.
+
+    Parameters and options as for :func:`match`, plus the dynamics options (``modes_fraction``,
+    ``damping``, ``k``, ``cx``, ``cv``, ``dt``, ``steps``, ``tol``).
+
+    Returns
+    -------
+    Morph
+        Frames in the source's unit; frame 0 is the initial state (the source when cx = 0).
+    """
+    opts = make_options(**options)
+    timings: dict = {}
+    models = _build(source, target, opts, progress, timings)
+    result, _ = _match(models, opts, progress, timings)
+    _tick(progress, 0.75, "dynamics")
+    t0 = time.perf_counter()
+    S, T, f1 = models.source, models.target, models.frame1
+    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(T.points)
+    targets, _ = node_targets(S.points, T.points, result.target_index, radius)
+    modes = models.modes1
+    r = max(1, int(math.ceil(opts.modes_fraction * modes.count)))
+    elastic = modes.elastic[modes.elastic < r]
+    if elastic.size == 0:
+        raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")
+    lam = np.maximum(modes.values[:r], 0.0) / modes.values[elastic[0]]
+    phi = modes.matrix(r)
+    D = (f1.apply(targets) - models.X1).ravel()
+    d = np.linalg.lstsq(phi, D, rcond=None)[0]
+    diag_n = bbox_diagonal(T.points) / f1.scale
+    limit = opts.tol * diag_n
+    n, dim = models.X1.shape
+
+    def settled(x: np.ndarray) -> bool:
+        gap = (phi @ (x - d)).reshape(n, dim)
+        return bool(np.sqrt(np.max(np.sum(gap * gap, axis=1))) <= limit)
+
+    traj = integrate(lam, d, opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.cx, opts.cv,
+                     settled if opts.tol > 0 else None)
+    frames = f1.undo(models.X1[None] + (traj.x @ phi.T).reshape(-1, n, dim))
+    if not np.all(np.isfinite(frames)):
+        raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
+    timings["dynamics"] = time.perf_counter() - t0
+    _tick(progress, 0.95, "metrics")
+    metrics = frame_metrics(frames, T.points, traj.x, lam)
+    metrics.update(matched=result.n_matched, converged=traj.converged)
+    params = opts.to_dict()
+    params.update(retained_modes=r, model_modes=modes.count, radius=radius,
+                  sigma=result.info["sigma"], time_unit="1/omega_1 (fundamental elastic mode)")
+    _tick(progress, 1.0, "done")
+    return Morph(frames=frames, times=traj.times, match=result, targets=targets, metrics=metrics,
+                 params=params, timings=timings)
+
+
+def frame_metrics(frames: np.ndarray, target: np.ndarray, x: np.ndarray, lam: np.ndarray) -> dict:
+    """Per-frame symmetric mean and Hausdorff distances to the target over its bounding-box
+    diagonal, and strain energy 1/2 sum lambda x^2 (units of omega_1^2 x mass x length^2 of the
+    normalised model, see the README)."""
+    diag = bbox_diagonal(target)
+    tree = cKDTree(target)
+    dist = np.array([symmetric_distances(f, target, tree) for f in frames])
+    return dict(mean_distance=dist[:, 0] / diag, hausdorff=dist[:, 1] / diag,
+                strain_energy=0.5 * np.sum(lam[None, :] * x * x, axis=1))

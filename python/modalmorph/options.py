@@ -34,8 +34,10 @@ class Options:
         Preset name (see :data:`modalmorph.MATERIALS`); ``E``, ``nu``, ``rho`` override it.
     E, nu, rho : float or None
         Young's modulus (Pa), Poisson's ratio, density (kg/m^3).
-    mass : {'lumped', 'consistent'}
+    mass : {'consistent', 'lumped'}
         Mass matrix of the axial elements (the Sclaroff element's mass is always consistent).
+        Consistent is the default: it matched better on the synthetic pairs (3D precision 0.75
+        against 0.65 lumped) and the sparse solver handles it as cheaply.
     match_modes : int or None
         Number of low-order non-rigid modes compared in matching; None picks a default from the
         node counts.
@@ -73,7 +75,7 @@ class Options:
     E: Optional[float] = None
     nu: Optional[float] = None
     rho: Optional[float] = None
-    mass: str = "lumped"
+    mass: str = "consistent"
     match_modes: Optional[int] = None
     assignment: str = "global"
     max_affinity: float = 4.0

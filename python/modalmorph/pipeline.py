@@ -83,11 +83,12 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float]) -
     return axial_modes(X, bar_edges(Shape(X, shape.lines, shape.polys)), material, opts.mass)
 
 
-def default_match_modes(modes1: Modes, modes2: Modes, dim: int) -> int:
+def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
     """Low-order modes compared by default: enough to tell nodes apart, few enough to be stable
     under resampling and deformation (measured on the synthetic pairs, see the README)."""
     available = min(modes1.elastic.size, modes2.elastic.size)
-    return int(max(1, min(available, 32 if dim == 2 else 24)))
+    wanted = 24 if (element == "sclaroff" and dim == 3) else 32
+    return int(max(1, min(available, wanted)))
 
 
 def _tick(progress: Progress, fraction: float, message: str) -> None:
@@ -117,7 +118,8 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
     _tick(progress, 0.65, "modal matching")
     t0 = time.perf_counter()
-    count = opts.match_modes or default_match_modes(models.modes1, models.modes2, models.X1.shape[1])
+    count = opts.match_modes or default_match_modes(models.modes1, models.modes2, models.X1.shape[1],
+                                                    opts.element)
     mm = modal_match(models.X1, models.X2, models.modes1, models.modes2, count, opts.assignment,
                      opts.max_affinity)
     m = mm.target_index >= 0

@@ -1,11 +1,15 @@
 """The Slicer module's logic against real MRML classes (slicer-core), checked against the engine."""
+import os
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-slicer_core = pytest.importorskip(
-    "slicer_core", reason="needs the slicer-core package's MRML classes: run tests/slicer/run.sh")
+if os.environ.get("MODALMORPH_REQUIRE_SLICER_CORE"):
+    import slicer_core  # run.sh: a missing MRML is an error, not a skip
+else:
+    slicer_core = pytest.importorskip(
+        "slicer_core", reason="needs the slicer-core package's MRML classes: run tests/slicer/run.sh")
 
 from vtkmodules.util.numpy_support import vtk_to_numpy  # noqa: E402
 from vtkmodules.vtkCommonDataModel import vtkPolyData  # noqa: E402

@@ -1,13 +1,15 @@
-"""Help texts of the engine options, read from :class:`modalmorph.Options`'s docstring.
+"""The engine options as the module's widget shows them: widget names, choices, help texts.
 
-The widget's tooltips come from here, so they state the same units and meanings as the engine.
+The tooltips are read from :class:`modalmorph.Options`'s docstring, so they state the engine's
+units and meanings, and the choices are the engine's own tuples.
 """
 from __future__ import annotations
 
 import inspect
 import re
 
-from modalmorph.options import OPTION_NAMES, Options
+from modalmorph.materials import MATERIALS
+from modalmorph.options import ASSIGNMENTS, ELEMENTS, MASSES, OPTION_NAMES, Options
 
 
 def option_descriptions() -> dict:
@@ -36,3 +38,39 @@ def option_descriptions() -> dict:
 def _plain(text: str) -> str:
     """Docstring markup as plain text: ``x`` and :role:`x` become x."""
     return re.sub(r":\w+:`([^`]*)`", r"\1", text).replace("``", "")
+
+
+#: Option -> object name of its combo box in Resources/UI/ModalMorph.ui.
+CHOICE_WIDGETS = {"element": "elementComboBox", "material": "materialComboBox",
+                  "assignment": "assignmentComboBox", "mass": "massComboBox", "dim": "dimComboBox"}
+#: Option -> object name of its spin box.
+NUMBER_WIDGETS = {"steps": "stepsSpinBox", "k": "kSpinBox", "modes_fraction": "modesFractionSpinBox",
+                  "sigma_factor": "sigmaFactorSpinBox", "max_affinity": "maxAffinitySpinBox",
+                  "cx": "cxSpinBox", "cv": "cvSpinBox", "dt": "dtSpinBox", "tol": "tolSpinBox"}
+#: Options whose None (the engine picks) is the spin box's minimum, shown as its special text.
+AUTO_WIDGETS = {"sigma": "sigmaSpinBox", "match_modes": "matchModesSpinBox", "radius": "radiusSpinBox",
+                "E": "youngsModulusSpinBox", "nu": "poissonRatioSpinBox", "rho": "densitySpinBox"}
+#: The two spin boxes of ``damping`` (low, high).
+DAMPING_WIDGETS = ("dampingLowSpinBox", "dampingHighSpinBox")
+
+#: Text of a choice that leaves the option to the engine (None).
+AUTO = "auto"
+
+
+def choices(name: str) -> list:
+    """The texts a combo box offers for option ``name``, the engine's values in its order."""
+    values = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
+              "material": tuple(sorted(MATERIALS)), "dim": (None, 2, 3)}[name]
+    return [choice_text(v) for v in values]
+
+
+def choice_text(value) -> str:
+    """A combo box text of an option value (None is :data:`AUTO`)."""
+    return AUTO if value is None else str(value)
+
+
+def choice_value(name: str, text: str):
+    """The option value of a combo box text: :data:`AUTO` is None, ``dim`` is an int."""
+    if text == AUTO:
+        return None
+    return int(text) if name == "dim" else text

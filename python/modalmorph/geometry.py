@@ -88,3 +88,9 @@ def symmetric_distances(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = N
     dba, _ = cKDTree(a).query(b)
     mean = 0.5 * (float(dab.mean()) + float(dba.mean()))
     return mean, max(float(dab.max()), float(dba.max()))
+
+
+def nearest_distances(points: np.ndarray, target: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
+    """Distance from each point to the nearest target point, in the points' unit."""
+    tree = cKDTree(target) if tree is None else tree
+    return tree.query(points)[0]

@@ -62,8 +62,8 @@ class Options:
     steps : int
         Largest number of time steps (the morph has at most steps + 1 frames).
     tol : float
-        Stop when no node moves more than tol x target bounding-box diagonal in one step and the
-        shape is within 5 tol of its equilibrium; 0 runs all steps.
+        Stop once every node is within tol x the target's bounding-box diagonal of the equilibrium
+        shape (the target, as represented by the retained modes); 0 runs all the steps.
     dim : int or None
         Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
     """
@@ -138,6 +138,26 @@ class Options:
 
 
 OPTION_NAMES = tuple(f.name for f in fields(Options))
+
+#: The options that take one of a fixed set of words (for the CLI, the XML and the Slicer panel).
+CHOICES = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
+           "material": tuple(MATERIALS)}
+
+
+def option_help() -> dict[str, str]:
+    """One help sentence per option, read from the Attributes section of :class:`Options`."""
+    text = (Options.__doc__ or "").split("Attributes", 1)[-1].splitlines()
+    out: dict[str, str] = {}
+    names: list[str] = []
+    for line in text[2:]:
+        if line.startswith("    ") and not line.startswith("        ") and ":" in line:
+            names = [n.strip() for n in line.split(":", 1)[0].split(",")]
+            for n in names:
+                out[n] = ""
+        elif line.strip() and names:
+            for n in names:
+                out[n] = (out[n] + " " + line.strip()).strip()
+    return out
 
 
 def make_options(**kwargs) -> Options:

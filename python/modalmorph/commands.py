@@ -1,0 +1,99 @@
+"""What the ``modalmorph`` sub-commands do: read, run the engine, write VTK files and pictures."""
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ModalMorphError
+from .geometry import nearest_distances
+from .pipeline import match, morph
+from .report import morph_report, write_json
+from .vtkio import (add_field_value, add_point_array, polydata_like, read_polydata, shape_from_polydata,
+                    write_polydata, write_pvd)
+
+#: The embedded demo pair (Sunnybrook SC-HF-I-07, slice 3, CC0): end-diastole to end-systole.
+DEMO_CASE = ("SC-HF-I-07", 3)
+#: The demo keeps every DEMO_STRIDE-th contour point (the raw contours are sampled every 0.5 px).
+DEMO_STRIDE = 4
+
+
+def _read_pair(source: Path, target: Path, dim):
+    src_pd, tgt_pd = read_polydata(source), read_polydata(target)
+    return src_pd, tgt_pd, shape_from_polydata(src_pd, dim, "source"), shape_from_polydata(tgt_pd, dim, "target")
+
+
+def run_match(source: Path, target: Path, output: Path, options: dict, progress) -> None:
+    """``modalmorph match``: the source with point arrays MatchedTarget and MatchAffinity."""
+    if output.suffix.lower() not in (".vtp", ".vtk"):
+        raise ModalMorphError(f"{output}: write the match as .vtp or .vtk")
+    src_pd, _, S, T = _read_pair(source, target, options.get("dim"))
+    result = match(S, T, progress=progress, **options)
+    out = polydata_like(src_pd, S.points)
+    add_point_array(out, "MatchedTarget", result.target_index)
+    add_point_array(out, "MatchAffinity", result.affinity)
+    add_field_value(out, "MatchedCount", result.n_matched)
+    write_polydata(out, output)
+
+
+def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
+    """One polydata per frame: source connectivity, Displacement, DistanceToTarget, metrics."""
+    frames = []
+    start = result.frames[0]
+    for i, pts in enumerate(result.frames):
+        pd = polydata_like(src_pd, pts)
+        disp = pts - start
+        if disp.shape[1] == 2:
+            disp = np.hstack([disp, np.zeros((disp.shape[0], 1))])
+        add_point_array(pd, "Displacement", disp)
+        add_point_array(pd, "DistanceToTarget", nearest_distances(pts, target_points))
+        add_field_value(pd, "TimeValue", result.times[i])
+        add_field_value(pd, "MeanDistanceToTarget", result.metrics["mean_distance"][i])
+        add_field_value(pd, "HausdorffToTarget", result.metrics["hausdorff"][i])
+        add_field_value(pd, "StrainEnergy", result.metrics["strain_energy"][i])
+        add_field_value(pd, "MatchedCount", result.metrics["matched"])
+        frames.append(pd)
+    return frames
+
+
+def run_morph(source: Path, target: Path, output: Path, options: dict, progress):
+    """``modalmorph morph``: OUT.pvd with one .vtp per frame, and OUT.json with the report."""
+    if output.suffix.lower() != ".pvd":
+        raise ModalMorphError(f"{output}: write the morph as a .pvd collection")
+    src_pd, _, S, T = _read_pair(source, target, options.get("dim"))
+    result = morph(S, T, progress=progress, **options)
+    write_pvd(output, morph_frames(src_pd, result, T.points), result.times)
+    write_json(morph_report(result, str(source), str(target), S.n, T.n), output.with_suffix(".json"))
+    return result, S, T
+
+
+def demo_inputs(folder: Path) -> tuple[Path, Path]:
+    """Write the embedded demo contours (every DEMO_STRIDE-th point) into ``folder``."""
+    from .shape import Shape
+    from .vtkio import polydata_from_shape
+    case, sl = DEMO_CASE
+    base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"
+    paths = []
+    for phase in ("ED", "ES"):
+        with resources.as_file(base / f"slice{sl:02d}_{phase}.vtp") as p:
+            pts = shape_from_polydata(read_polydata(p), name=phase).points[::DEMO_STRIDE]
+        n = len(pts)
+        out = folder / f"{case}_slice{sl:02d}_{phase}.vtp"
+        write_polydata(polydata_from_shape(Shape(pts, lines=(np.append(np.arange(n), 0),))), out)
+        paths.append(out)
+    return paths[0], paths[1]
+
+
+def run_demo(folder: Path, options: dict, progress) -> None:
+    """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures."""
+    from .pictures import draw_frames, draw_gif, draw_matches
+    folder.mkdir(parents=True, exist_ok=True)
+    source, target = demo_inputs(folder)
+    result, S, T = run_morph(source, target, folder / "morph.pvd", options, progress)
+    draw_matches(S.points, T.points, result.match.target_index, folder / "matches.png")
+    draw_frames(result.frames, T.points, folder / "shapes.png")
+    draw_gif(result.frames, T.points, result.times, folder / "morph.gif")
+    print(f"{result.match.n_matched} of {S.n} source nodes matched; {len(result.times)} frames; "
+          f"final mean distance {100 * result.metrics['mean_distance'][-1]:.2f}% of the target's size")
+    print(f"wrote {folder}/morph.pvd, morph.json, matches.png, shapes.png, morph.gif")

@@ -1,0 +1,76 @@
+"""The JSON report written beside a morph: parameters, versions, matches, metrics, timings."""
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import scipy
+
+from .results import Morph
+
+
+def versions() -> dict:
+    """Versions of the software that produced a result."""
+    out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__}
+    from . import __version__
+    out["modalmorph"] = __version__
+    try:
+        from vtkmodules.vtkCommonCore import vtkVersion
+        out["vtk"] = vtkVersion.GetVTKVersion()
+    except ImportError:
+        pass
+    return out
+
+
+def _plain(value):
+    """JSON-ready copy: numpy scalars and arrays to Python, non-finite floats to None."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    if isinstance(value, (np.bool_,)):
+        return bool(value)
+    return value
+
+
+def morph_report(morph: Morph, source: str, target: str, n_source: int, n_target: int) -> dict:
+    """Everything needed to reproduce and judge a morph, JSON-serialisable."""
+    m = morph.metrics
+    return _plain({
+        "inputs": {"source": source, "target": target, "source_points": n_source,
+                   "target_points": n_target},
+        "parameters": morph.params,
+        "versions": versions(),
+        "matching": {"matched": morph.match.n_matched, "unmatched": n_source - morph.match.n_matched,
+                     "scale": morph.match.scale, "rotation": morph.match.rotation,
+                     "translation": morph.match.translation,
+                     "info": {k: v for k, v in morph.match.info.items() if k not in ("params",)}},
+        "frames": {"count": int(len(morph.times)), "converged": bool(m["converged"]),
+                   "time": morph.times, "mean_distance_to_target": m["mean_distance"],
+                   "hausdorff_to_target": m["hausdorff"], "strain_energy": m["strain_energy"]},
+        "timings_s": morph.timings,
+    })
+
+
+def write_json(data: dict, path: str | os.PathLike) -> None:
+    """Write JSON atomically, refusing NaN and infinity."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1, allow_nan=False)
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)

@@ -73,7 +73,7 @@
       </DoubleVectorProperty>
 
       <DoubleVectorProperty name="SigmaFactor" command="SetSigmaFactor" number_of_elements="1"
-                            default_values="2.0" panel_visibility="advanced">
+                            default_values="3.0" panel_visibility="advanced">
         <DoubleRangeDomain name="range" min="0.01" max="20"/>
         <Documentation>
           Automatic sigma over the mean nearest-neighbour spacing, dimensionless, in (0, 20].
@@ -122,7 +122,7 @@
       </DoubleVectorProperty>
 
       <StringVectorProperty name="Mass" command="SetMass" number_of_elements="1"
-                            default_values="lumped" panel_visibility="advanced">
+                            default_values="consistent" panel_visibility="advanced">
         <StringListDomain name="list">
           <String value="lumped"/>
           <String value="consistent"/>
@@ -268,7 +268,7 @@
       </DoubleVectorProperty>
 
       <DoubleVectorProperty name="SigmaFactor" command="SetSigmaFactor" number_of_elements="1"
-                            default_values="2.0" panel_visibility="advanced">
+                            default_values="3.0" panel_visibility="advanced">
         <DoubleRangeDomain name="range" min="0.01" max="20"/>
         <Documentation>
           Automatic sigma over the mean nearest-neighbour spacing, dimensionless, in (0, 20].
@@ -317,7 +317,7 @@
       </DoubleVectorProperty>
 
       <StringVectorProperty name="Mass" command="SetMass" number_of_elements="1"
-                            default_values="lumped" panel_visibility="advanced">
+                            default_values="consistent" panel_visibility="advanced">
         <StringListDomain name="list">
           <String value="lumped"/>
           <String value="consistent"/>
@@ -390,7 +390,7 @@
       </DoubleVectorProperty>
 
       <DoubleVectorProperty name="Damping" command="SetDamping" number_of_elements="2"
-                            default_values="0.005 0.03" panel_visibility="advanced">
+                            default_values="0.7 1.0" panel_visibility="advanced">
         <DoubleRangeDomain name="range" min="0 0" max="10 10"/>
         <Documentation>
           Critical-damping ratios at the low and the high end of the retained modes

@@ -60,7 +60,7 @@ def bar_edges(shape: Shape) -> np.ndarray:
 
 
 def bar_matrices(points: np.ndarray, edges: np.ndarray, material: Material,
-                 mass: str = "lumped") -> tuple[csr_matrix, csr_matrix]:
+                 mass: str = "consistent") -> tuple[csr_matrix, csr_matrix]:
     """Sparse stiffness and mass of a truss, node-major dof (x0, y0, [z0,] x1, ...).
 
     Each bar (i, j) of length L and direction e adds (E A / L) [[e e^T, -e e^T], [-e e^T, e e^T]]

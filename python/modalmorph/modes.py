@@ -79,9 +79,9 @@ def rigid_fields(points: np.ndarray) -> np.ndarray:
 def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rigid share of each mode and which modes count as rigid.
 
-    A mode is rigid when it is among the lowest 2 x (3 or 6) modes and more than half of its
-    displacement is a rigid-body field.  Exact zero eigenvalues are not assumed: the Gaussian
-    element's near-rigid modes have small positive energy.
+    The rigid modes are the 3 (2D) or 6 (3D) modes, among the lowest twice as many, with the largest
+    rigid share.  Exact zero eigenvalues are not assumed: the Gaussian element's near-rigid modes
+    have small positive energy, and in 2D its in-plane rotation mixes with deformation.
     """
     n, dim, r = vectors.shape
     q = rigid_fields(points)
@@ -91,7 +91,7 @@ def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) 
     n_rigid = 3 if dim == 2 else 6
     rigid = np.zeros(r, dtype=bool)
     low = min(r, 2 * n_rigid)
-    rigid[:low] = frac[:low] > 0.5
+    rigid[np.argsort(-frac[:low], kind="stable")[:min(n_rigid, max(r - 1, 0))]] = True
     return frac, rigid
 
 
@@ -135,7 +135,7 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
                    dict(solver="dense eigh in the Gaussian basis", basis_size=m, basis_kept=int(r0)))
 
 
-def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "lumped",
+def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",
                 count: int | None = None) -> Modes:
     """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``.
 

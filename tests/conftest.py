@@ -1,0 +1,20 @@
+"""Shared fixtures: small synthetic shape pairs with known correspondences."""
+import numpy as np
+import pytest
+
+from modalmorph import synthetic
+
+
+@pytest.fixture(scope="session")
+def contour_pair():
+    return synthetic.contour_pair(seed=1)
+
+
+@pytest.fixture(scope="session")
+def surface_pair():
+    return synthetic.surface_pair(seed=1)
+
+
+def rotation2(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])

@@ -9,7 +9,6 @@ from __future__ import annotations
 import traceback
 from pathlib import Path
 
-import qt
 import slicer
 from slicer.ScriptedLoadableModule import (ScriptedLoadableModule, ScriptedLoadableModuleLogic,
                                            ScriptedLoadableModuleTest, ScriptedLoadableModuleWidget)
@@ -165,11 +164,12 @@ class ModalMorphWidget(ScriptedLoadableModuleWidget):
         slicer.app.processEvents()
 
     def onApply(self) -> None:
-        """Install what is missing (asked first), then morph and show the sequence."""
+        """Morph and show the sequence; on first use, install what is missing (asked first)."""
         if not self.engineReady():
-            if not self.installDependencies():
-                return
-            self.setUpParameters()
+            if self.installDependencies():
+                self.setUpParameters()
+                self.setStatus("Installed. Check the parameters, then press Apply.")
+            return
         if self.logic is None:
             self.logic = ModalMorphLogic()
         self.ui.applyButton.enabled = False

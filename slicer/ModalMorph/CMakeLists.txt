@@ -31,7 +31,6 @@ file(GLOB_RECURSE _engine_files RELATIVE ${_engine_root}
   ${_engine_root}/modalmorph/*.py
   ${_engine_root}/modalmorph/data/*
   )
-list(FILTER _engine_files EXCLUDE REGEX "__pycache__")
 foreach(_file IN LISTS _engine_files)
   configure_file(${_engine_root}/${_file}
     ${CMAKE_BINARY_DIR}/${Slicer_QTSCRIPTEDMODULES_LIB_DIR}/${_file} COPYONLY)

@@ -23,12 +23,17 @@ import numpy as np
 from scipy.linalg import orthogonal_procrustes
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from .geometry import fit_similarity
 from .modes import Modes
 
 #: Relative eigenvalue gap that separates two blocks of modes (in both spectra).
 BLOCK_GAP = 0.05
+#: Smallest median affinity the rejection threshold is scaled from (dimensionless).
+AFFINITY_FLOOR = 1e-6
+#: Turn between the start rotations, degrees.
+START_ANGLE = 25.0
 #: Most alternations of correspondence and alignment.
 MAX_ITERATIONS = 12
 
@@ -104,11 +109,27 @@ def assign(Z: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def reliable(z: np.ndarray, max_affinity: float) -> np.ndarray:
-    """Mask of pairs whose affinity is at most ``max_affinity`` times the median pair affinity."""
+    """Mask of pairs whose affinity is at most ``max_affinity`` times the median pair affinity.
+
+    The median is floored at :data:`AFFINITY_FLOOR` (features have unit RMS per mode, so two random
+    nodes are about 2 apart): a perfect self-match, all zeros up to rounding, keeps every pair.
+    """
     if z.size == 0:
         return np.zeros(0, dtype=bool)
-    med = float(np.median(z))
-    return z <= max_affinity * med if med > 0 else z <= med
+    return z <= max_affinity * max(float(np.median(z)), AFFINITY_FLOOR)
+
+
+def start_rotations(dim: int) -> list[np.ndarray]:
+    """Start rotations for the alternation: the identity first, then turns of START_ANGLE degrees
+    (about the normal in 2D, about each axis in 3D), so the basin of each start overlaps."""
+    a = np.deg2rad(START_ANGLE)
+    if dim == 2:
+        return [np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) for t in (0.0, a, -a)]
+    turns = [np.eye(3)]
+    for axis in np.eye(3):
+        for t in (a, -a):
+            turns.append(Rotation.from_rotvec(t * axis).as_matrix())
+    return turns
 
 
 def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
@@ -138,9 +159,10 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
                 rule: str = "global", max_affinity: float = 4.0) -> ModalMatch:
     """Match normalised shapes X1 (n1, dim) and X2 (n2, dim) through their modes.
 
-    The alternation starts from the normalised shapes as they are (centred, unit size): it recovers
-    rotations up to about 45 degrees; a near-symmetric shape turned further is ambiguous to any
-    matcher, and must be pre-aligned.
+    The alternation runs from the normalised shapes as they are (centred, unit size) and from a few
+    turns of them (:func:`start_rotations`); the run whose nodes find the closest modal partners
+    (lowest mean row minimum of Z) wins.  Rotations up to about 45 degrees are recovered; a
+    near-symmetric shape turned further is ambiguous to any matcher and must be pre-aligned.
 
     Parameters
     ----------
@@ -155,8 +177,14 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
-    Z, rows, cols, rotation, iteration = _alternate(X1, X2, F1, F2, runs, np.eye(X1.shape[1]), rule,
-                                                    max_affinity, MAX_ITERATIONS)
+    best = None
+    for start in start_rotations(X1.shape[1]):
+        Z, rows, cols, rotation, iteration = _alternate(X1, X2, F1, F2, runs, start, rule,
+                                                        max_affinity, MAX_ITERATIONS)
+        score = float(np.mean(np.min(Z, axis=1)))
+        if best is None or score < best[0]:
+            best = (score, Z, rows, cols, iteration)
+    _, Z, rows, cols, iteration = best
     target_index = np.full(X1.shape[0], -1, dtype=np.int64)
     target_index[rows] = cols
     aff = np.min(Z, axis=1)

@@ -1,0 +1,88 @@
+"""Modal matching: self and permuted matches exact, ground-truth precision/recall on differently
+sampled, deformed and rotated pairs, invariance to rotation, translation, units."""
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+import modalmorph as mm
+from modalmorph import synthetic
+from modalmorph.shape import Shape
+
+from conftest import rotation2
+
+#: Precision / recall reached on the synthetic pairs (3 seeds x {0, 30} degrees); the README
+#: quotes these.  (element, dim) -> (precision, recall) lower bounds asserted.
+REACHED = {("sclaroff", 2): (0.95, 0.95), ("sclaroff", 3): (0.98, 0.98),
+           ("axial", 2): (0.5, 0.5), ("axial", 3): (0.7, 0.65)}
+
+
+def _permuted(shape, perm):
+    inv = np.argsort(perm)
+    lines = tuple(inv[l] for l in shape.lines)
+    polys = tuple(inv[p] for p in shape.polys)
+    return Shape(shape.points[perm], lines, polys)
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+@pytest.mark.parametrize("which", ["contour", "surface"])
+def test_self_and_permuted_matching_is_exact(element, which, contour_pair, surface_pair):
+    S = (contour_pair if which == "contour" else surface_pair).source
+    same = mm.match(S, S, element=element)
+    assert np.array_equal(same.target_index, np.arange(S.n))
+    perm = np.random.default_rng(5).permutation(S.n)
+    shuffled = mm.match(S, _permuted(S, perm), element=element)
+    assert np.array_equal(perm[shuffled.target_index], np.arange(S.n))
+
+
+@pytest.mark.parametrize("element, dim", sorted(REACHED))
+def test_ground_truth_precision_and_recall(element, dim):
+    results = []
+    for seed in range(3):
+        for angle in (0.0, 30.0):
+            pair = (synthetic.contour_pair(seed=seed, angle_deg=angle) if dim == 2
+                    else synthetic.surface_pair(seed=seed, angle_deg=angle))
+            results.append(pair.precision_recall(mm.match(pair.source, pair.target,
+                                                          element=element).target_index))
+    precision, recall = np.mean(results, axis=0)
+    print(f"{element} {dim}D precision {precision:.3f} recall {recall:.3f}")
+    want_p, want_r = REACHED[(element, dim)]
+    assert precision >= want_p and recall >= want_r, (precision, recall)
+
+
+def test_mutual_rule_is_precise(contour_pair):
+    m = mm.match(contour_pair.source, contour_pair.target, assignment="mutual")
+    precision, recall = contour_pair.precision_recall(m.target_index)
+    assert precision >= 0.9 and recall >= 0.5
+    taken = m.target_index[m.target_index >= 0]
+    assert len(set(taken.tolist())) == len(taken)
+
+
+def test_match_reports_transform_and_affinity(contour_pair):
+    m = mm.match(contour_pair.source, contour_pair.target)
+    assert m.scale == pytest.approx(0.8, rel=0.1)
+    angle = np.degrees(np.arctan2(m.rotation[1, 0], m.rotation[0, 0]))
+    assert angle == pytest.approx(30.0, abs=5.0)
+    assert np.all(np.isfinite(m.affinity)) and np.all(m.affinity >= 0)
+    assert m.pairs.shape == (m.n_matched, 2)
+
+
+@settings(max_examples=6, deadline=None)
+@given(angle=st.floats(-180, 180), shift=st.tuples(st.floats(-500, 500), st.floats(-500, 500)),
+       unit=st.sampled_from([1e-3, 1.0, 25.4]))
+def test_matching_invariant_to_moving_both_shapes_and_to_the_unit(contour_pair, angle, shift, unit):
+    """The same rotation, translation and unit change applied to both shapes changes no match."""
+    base = mm.match(contour_pair.source, contour_pair.target).target_index
+
+    def move(shape):
+        return Shape(shape.points @ rotation2(angle).T * unit + np.array(shift) * unit, shape.lines)
+
+    again = mm.match(move(contour_pair.source), move(contour_pair.target)).target_index
+    assert np.mean(again == base) >= 0.98
+
+
+@settings(max_examples=6, deadline=None)
+@given(angle=st.floats(-30, 30))
+def test_target_turned_up_to_30_degrees_still_matches(angle):
+    pair = synthetic.contour_pair(seed=2, angle_deg=angle)
+    precision, recall = pair.precision_recall(mm.match(pair.source, pair.target).target_index)
+    assert precision >= 0.7 and recall >= 0.7

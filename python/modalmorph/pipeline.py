@@ -45,7 +45,10 @@ class _Models:
 
 
 def _points_of(obj) -> np.ndarray:
-    return np.asarray(obj.points if isinstance(obj, Shape) else obj, dtype=np.float64)
+    try:
+        return np.asarray(obj.points if isinstance(obj, Shape) else obj, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ModalMorphError(f"points must be a numeric (n, 2) or (n, 3) array ({exc})") from None
 
 
 def _in_dim(obj, dim: int, name: str) -> Shape:

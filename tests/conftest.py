@@ -13,8 +13,3 @@ def contour_pair():
 @pytest.fixture(scope="session")
 def surface_pair():
     return synthetic.surface_pair(seed=1)
-
-
-def rotation2(deg):
-    a = np.deg2rad(deg)
-    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])

@@ -8,12 +8,16 @@ import modalmorph as mm
 from modalmorph import synthetic
 from modalmorph.shape import Shape
 
-from conftest import rotation2
 
 #: Precision / recall reached on the synthetic pairs (3 seeds x {0, 30} degrees); the README
 #: quotes these.  (element, dim) -> (precision, recall) lower bounds asserted.
 REACHED = {("sclaroff", 2): (0.95, 0.95), ("sclaroff", 3): (0.98, 0.98),
            ("axial", 2): (0.5, 0.5), ("axial", 3): (0.7, 0.65)}
+
+
+def rotation2(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
 
 
 def _permuted(shape, perm):

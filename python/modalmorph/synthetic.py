@@ -50,6 +50,11 @@ class SyntheticPair:
         ok[rows] = d[rows, target_index[rows]] <= self.tolerance
         return ok
 
+    def errors_in_spacings(self, target_index: np.ndarray) -> np.ndarray:
+        """For each matched source node, how far its partner is from the truth, in target spacings."""
+        rows = np.flatnonzero(target_index >= 0)
+        return self._param_distance()[rows, target_index[rows]] / self.tolerance
+
     def precision_recall(self, target_index: np.ndarray) -> tuple[float, float]:
         """Precision (correct / matched) and recall (correct / min(n1, n2))."""
         good = int(np.count_nonzero(self.correct(target_index)))

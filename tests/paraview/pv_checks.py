@@ -179,6 +179,7 @@ def check_render(s: Session) -> None:
     view.ResetCamera()
     simple.Render(view)
     simple.SaveScreenshot(str(s.paths["source"].parent / "render.png"), view, ImageResolution=[640, 480])
+    simple.Delete(view)  # before exit: a view left to the interpreter's teardown raises an X error
 
 
 def main() -> int:

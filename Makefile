@@ -1,0 +1,42 @@
+# ModalMorph: `make demo` runs the main job on the embedded data, `make test` runs every test.
+# Both create their own virtual environment (.venv) on first use.
+
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+# The core's tests, run a second time on Debian's numpy 1.24 / scipy 1.10 (ParaView 5.11's stack).
+CORE_TESTS := tests/test_gaussian.py tests/test_axial.py tests/test_modes.py tests/test_matching.py \
+              tests/test_dynamics.py tests/test_morph.py tests/test_inputs.py
+
+.PHONY: demo test test-pip test-debian test-paraview test-slicer bench clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[demo,test]'
+	touch $@
+
+demo: $(VENV)/.installed
+	$(VENV)/bin/modalmorph demo -o modalmorph-demo
+
+test: test-pip test-debian test-paraview test-slicer
+
+test-pip: $(VENV)/.installed
+	$(PY) -m pytest -q tests --ignore=tests/slicer
+
+test-debian:
+	sh tests/debian/setup.sh
+	PYTHONPATH=python /usr/bin/python3 -m pytest -q -p no:cacheprovider $(CORE_TESTS)
+
+test-paraview: $(VENV)/.installed
+	sh tests/paraview/setup.sh
+	MODALMORPH_REQUIRE_PARAVIEW=1 $(PY) -m pytest -q tests/test_paraview.py
+
+test-slicer:
+	bash tests/slicer/run.sh -q
+
+bench: $(VENV)/.installed
+	$(PY) bench/bench_core.py
+
+clean:
+	rm -rf $(VENV) build modalmorph-demo

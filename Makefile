@@ -22,7 +22,7 @@ demo: $(VENV)/.installed
 test: test-pip test-debian test-paraview test-slicer
 
 test-pip: $(VENV)/.installed
-	$(PY) -m pytest -q tests --ignore=tests/slicer
+	$(PY) -m pytest -q tests --ignore=tests/slicer --ignore=tests/test_paraview.py
 
 test-debian:
 	sh tests/debian/setup.sh

@@ -195,6 +195,9 @@ def write_polydata(pd: vtkPolyData, path: str | os.PathLike) -> None:
         writer.SetInputData(pd)
         if not writer.Write():
             raise ModalMorphError(f"{path}: VTK could not write the file")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

@@ -120,3 +120,17 @@ def surface_pair(n1: int = 150, n2: int = 120, angle_deg: float = 30.0, warp: fl
     tri1, tri2 = ConvexHull(u1).simplices, ConvexHull(u2).simplices
     return SyntheticPair(Shape(X1, polys=tuple(tri1)), Shape(X2, polys=tuple(tri2)), u1, u2,
                          tolerance=float(np.sqrt(4 * np.pi / n2)))
+
+
+def correspondence_angles(pair: SyntheticPair, target_index: np.ndarray) -> np.ndarray:
+    """Error of every source node's correspondence on a 3D pair, radians (NaN when unmatched).
+
+    The angle between the node's direction on the underlying sphere and its partner's; O(n), so
+    it also serves pairs too large for :meth:`SyntheticPair.true_partner`.
+    """
+    ti = np.asarray(target_index)
+    out = np.full(ti.shape, np.nan)
+    m = ti >= 0
+    cos = np.sum(pair.source_param[m] * pair.target_param[ti[m]], axis=1)
+    out[m] = np.arccos(np.clip(cos, -1.0, 1.0))
+    return out

@@ -24,13 +24,26 @@ def node_targets(X1: np.ndarray, X2: np.ndarray, target_index: np.ndarray,
     free = np.flatnonzero(~matched)
     if free.size:
         moved = sim.apply(X1[free])
-        tree = cKDTree(X2)
-        near_d, near_i = tree.query(moved)
-        for row, (p, hood) in enumerate(zip(moved, tree.query_ball_point(moved, radius))):
-            if hood:
-                dist = np.linalg.norm(X2[hood] - p, axis=1)
-                w = 1.0 / (dist + 1e-9 * radius)
-                targets[free[row]] = w @ X2[hood] / w.sum()
-            else:
-                targets[free[row]] = X2[near_i[row]]
+        targets[free] = _neighbourhood_means(moved, X2, radius)
     return targets, sim
+
+
+def _neighbourhood_means(moved: np.ndarray, X2: np.ndarray, radius: float) -> np.ndarray:
+    """Inverse-distance weighted mean of the X2 nodes within ``radius`` of each moved node, or the
+    nearest X2 node when none is that close (vectorised over all nodes at once)."""
+    tree = cKDTree(X2)
+    _, near_i = tree.query(moved)
+    hoods = tree.query_ball_point(moved, radius)
+    sizes = np.fromiter((len(h) for h in hoods), dtype=np.int64, count=len(hoods))
+    out = X2[near_i].copy()
+    if sizes.sum() == 0:
+        return out
+    owner = np.repeat(np.arange(len(hoods)), sizes)
+    members = np.concatenate([np.asarray(h, dtype=np.int64) for h in hoods if len(h)])
+    w = 1.0 / (np.linalg.norm(X2[members] - moved[owner], axis=1) + 1e-9 * radius)
+    total = np.bincount(owner, weights=w, minlength=len(hoods))
+    has = sizes > 0
+    for a in range(X2.shape[1]):
+        out[has, a] = (np.bincount(owner, weights=w * X2[members, a], minlength=len(hoods)) /
+                       np.where(has, total, 1.0))[has]
+    return out

@@ -1,0 +1,81 @@
+"""The reduced Gaussian path: Sclaroff's element built on m nodes sampled from a large surface, and
+every original vertex carried along by the element's own interpolation functions.
+
+The isoparametric Gaussian element interpolates displacement anywhere in space,
+u(X) = sum_k c_k g_k(X) with g_k(X) = exp(-|X - X_k|^2 / (2 sigma^2)), so once the model's modal
+coordinates x(t) are known on the m nodes, the coefficients c(t) = Psi x(t) (Psi the modes in the
+Gaussian basis) give the displacement of any vertex X as g(X)^T c(t): no extra warping model.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.distance import cdist
+
+#: Rows of the vertex-by-node Gaussian matrix evaluated at once (bounds the scratch memory to
+#: about CHUNK_ROWS x m x 8 bytes, 64 MB for m = 1000).
+CHUNK_ROWS = 8192
+
+
+def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
+    """Indices (m,) of a farthest-point sample of ``points`` (n, dim), in pick order.
+
+    Starts at the point farthest from the centroid (deterministic) and adds, one at a time, the
+    point farthest from those picked; O(n m) time, O(n) memory.  The sample is nearly uniform
+    in space (a Poisson-disk-like set whose spacing is about the largest gap).
+    """
+    pts = np.asarray(points, dtype=np.float64)
+    n = pts.shape[0]
+    m = int(min(max(m, 1), n))
+    picked = np.empty(m, dtype=np.int64)
+    first = int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))
+    picked[0] = first
+    d2 = np.sum((pts - pts[first]) ** 2, axis=1)
+    for i in range(1, m):
+        nxt = int(np.argmax(d2))
+        picked[i] = nxt
+        np.minimum(d2, np.sum((pts - pts[nxt]) ** 2, axis=1), out=d2)
+    return picked
+
+
+def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
+                coefficients: np.ndarray) -> np.ndarray:
+    """Displacements u(X) = sum_k c_k g_k(X) at ``points`` for one or more coefficient sets.
+
+    Parameters
+    ----------
+    points : (n, dim) array
+        Where to evaluate, in the model's (normalised) length unit.
+    nodes : (m, dim) array
+        The element's nodes X_k, same unit.
+    sigma : float
+        Gaussian width, same unit.
+    coefficients : (dim m,) or (dim m, f) array
+        Gaussian-basis coefficients, component-major (all x coefficients, then y, [then z]), as in
+        :func:`modalmorph.modes.gaussian_modes`.
+
+    Returns
+    -------
+    (n, dim) or (n, dim, f) array
+        Displacement of every point, same unit.
+    """
+    m, dim = nodes.shape
+    C = np.asarray(coefficients, dtype=np.float64)
+    single = C.ndim == 1
+    C = C.reshape(dim, m, -1)                                       # (dim, m, f)
+    f = C.shape[2]
+    C = np.ascontiguousarray(np.transpose(C, (1, 0, 2)).reshape(m, dim * f))
+    out = np.empty((points.shape[0], dim * f))
+    scale = -1.0 / (2.0 * sigma * sigma)
+    for start in range(0, points.shape[0], CHUNK_ROWS):
+        block = points[start:start + CHUNK_ROWS]
+        g = cdist(block, nodes, "sqeuclidean")
+        np.multiply(g, scale, out=g)
+        np.exp(g, out=g)
+        out[start:start + block.shape[0]] = g @ C
+    out = out.reshape(-1, dim, f)
+    return out[:, :, 0] if single else out
+
+
+def interpolation_bytes(n: int, m: int, dim: int, frames: int) -> int:
+    """Peak scratch bytes of :func:`interpolate` for n points, m nodes and ``frames`` fields."""
+    return 8 * (min(n, CHUNK_ROWS) * m + n * dim * frames)

@@ -1,0 +1,152 @@
+"""The scalable paths: reduced Sclaroff model with interpolated vertices, candidate matching,
+the dense-size guard and the auto choice."""
+import numpy as np
+import pytest
+
+import modalmorph as mm
+from modalmorph import scale
+from modalmorph.candidates import candidate_match
+from modalmorph.geometry import frame_of
+from modalmorph.matching import modal_match
+from modalmorph.materials import material_from
+from modalmorph.modes import gaussian_modes
+from modalmorph.options import OPTION_NAMES
+from modalmorph.reduced import farthest_point_sample, interpolate
+from modalmorph.synthetic import correspondence_angles, surface_pair
+from modalmorph.unmatched import node_targets
+
+MAT = material_from("polyethylene", None, None, None)
+
+#: The pipeline's scale/nodes options (commit 1000e00, reverted until the filters expose them).
+integrated = pytest.mark.skipif("scale" not in OPTION_NAMES,
+                                reason="scale/nodes not yet in Options and the pipeline")
+
+
+@pytest.fixture(scope="module")
+def pair():
+    return surface_pair(1200, 1000)
+
+
+@pytest.fixture(scope="module")
+def reduced_morph(pair):
+    return mm.morph(pair.source, pair.target, scale="reduced", nodes=150, steps=15, tol=0.0)
+
+
+def test_farthest_point_sample_is_spread_and_unique():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(2000, 3))
+    idx = farthest_point_sample(pts, 100)
+    assert len(np.unique(idx)) == 100
+    d = np.linalg.norm(pts[idx][:, None] - pts[idx][None], axis=2) + np.eye(100) * 1e9
+    rand = rng.choice(2000, 100, replace=False)
+    dr = np.linalg.norm(pts[rand][:, None] - pts[rand][None], axis=2) + np.eye(100) * 1e9
+    assert d.min() > 2 * dr.min()
+
+
+def test_interpolation_reproduces_the_modes_at_the_nodes(pair):
+    X = frame_of(pair.source.points).apply(pair.source.points)[farthest_point_sample(pair.source.points, 80)]
+    sigma = 3.0 * 0.2
+    modes = gaussian_modes(X, sigma, MAT)
+    U = interpolate(X, X, sigma, modes.coefficients[:, :10])
+    np.testing.assert_allclose(U, modes.vectors[:, :, :10], atol=1e-8 * np.abs(modes.vectors).max())
+
+
+@integrated
+def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_morph):
+    r = reduced_morph
+    assert r.frames.shape[1:] == pair.source.points.shape
+    assert r.targets.shape == pair.source.points.shape
+    np.testing.assert_allclose(r.frames[0], pair.source.points, atol=1e-9)
+    assert r.params["scale_used"] == "reduced" and r.params["nodes_used"] == 150
+    # The sampled nodes' frames are the reduced model's own nodal solution U = Phi x; between
+    # them every vertex moves with the element, so the last frame is near the target everywhere.
+    assert r.metrics["mean_distance"][-1] < 0.02
+    assert r.metrics["mean_distance"][-1] < 0.3 * r.metrics["mean_distance"][0]
+
+
+@integrated
+def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
+    m = reduced_morph.match
+    nodes = np.asarray(m.info["source_nodes"])
+    assert m.target_index.shape == (pair.source.n,)
+    assert set(np.flatnonzero(m.target_index >= 0)) <= set(nodes.tolist())
+    assert np.all(np.isin(m.target_index[m.target_index >= 0], m.info["target_nodes"]))
+    ang = correspondence_angles(pair, m.target_index)
+    assert np.nanmedian(ang) < 0.35
+
+
+@integrated
+def test_reduced_frames_at_nodes_equal_the_modal_solution(pair):
+    """Interpolating the modal trajectory at the model nodes gives back Phi x exactly."""
+    r = mm.morph(pair.source, pair.target, scale="reduced", nodes=120, steps=5, tol=0.0,
+                 modes_fraction=1.0)
+    nodes = np.asarray(r.match.info["source_nodes"])
+    f = frame_of(pair.source.points)
+    X = f.apply(pair.source.points)[nodes]
+    sigma = r.match.info["sigma"] / f.scale
+    modes = gaussian_modes(X, sigma, MAT)
+    phi = modes.matrix()
+    x = np.linalg.lstsq(phi, (f.apply(r.frames[-1][nodes]) - X).ravel(), rcond=None)[0]
+    np.testing.assert_allclose(phi @ x, (f.apply(r.frames[-1][nodes]) - X).ravel(), atol=1e-6)
+
+
+def test_auto_picks_dense_for_small_and_reduced_for_large():
+    assert scale.plan(300, 300, 3, "sclaroff", "auto", None).path == "dense"
+    assert scale.plan(20000, 20000, 3, "sclaroff", "auto", None).path == "reduced"
+    assert scale.plan(20000, 20000, 3, "axial", "auto", None).modes == scale.AXIAL_MODES
+    assert scale.plan(300, 300, 3, "axial", "auto", None).modes is None
+
+
+@integrated
+def test_auto_reports_the_path_used():
+    p = surface_pair(120, 100)
+    r = mm.match(p.source, p.target)
+    assert r.info["scale"]["path"] == "dense" and r.info["scale"]["requested"] == "auto"
+
+
+def test_guard_names_size_estimate_and_the_option_that_fits():
+    with pytest.raises(mm.ModalMorphError, match=r"50000 nodes.*150000 degrees of freedom.*estimated.*"
+                                                r"h.*GB.*scale='reduced'"):
+        scale.check_dense((50000,), 3, "sclaroff")
+
+
+@integrated
+def test_dense_request_beyond_the_guard_is_refused():
+    with pytest.raises(mm.ModalMorphError, match="scale='reduced'"):
+        mm.match(np.random.default_rng(0).normal(size=(4000, 3)),
+                 np.random.default_rng(1).normal(size=(4000, 3)), scale="dense")
+
+
+@integrated
+@pytest.mark.parametrize("bad", [("scale", "huge"), ("nodes", 3), ("nodes", 2.5)])
+def test_bad_scale_options(bad):
+    with pytest.raises(mm.ModalMorphError, match=bad[0]):
+        mm.Options(**{bad[0]: bad[1]})
+
+
+@pytest.mark.parametrize("rule", ["mutual", "global"])
+def test_candidate_matching_equals_dense_matching_on_a_small_problem(rule):
+    p = surface_pair(150, 150, seed=3)
+    X1 = frame_of(p.source.points).apply(p.source.points)
+    X2 = frame_of(p.target.points).apply(p.target.points)
+    m1, m2 = gaussian_modes(X1, 0.5, MAT), gaussian_modes(X2, 0.5, MAT)
+    dense = modal_match(X1, X2, m1, m2, 24, rule)
+    cand = candidate_match(X1, X2, m1, m2, 24, rule, k=150)
+    np.testing.assert_array_equal(cand.target_index, dense.target_index)
+
+
+def test_node_targets_vectorised_matches_the_loop():
+    rng = np.random.default_rng(2)
+    X1, X2 = rng.normal(size=(300, 3)), rng.normal(size=(280, 3))
+    ti = np.where(rng.uniform(size=300) < 0.5, rng.integers(0, 280, 300), -1)
+    targets, sim = node_targets(X1, X2, ti, 0.4)
+    for i in np.flatnonzero(ti < 0)[:40]:
+        p = sim.apply(X1[i:i + 1])[0]
+        d = np.linalg.norm(X2 - p, axis=1)
+        hood = d <= 0.4
+        if hood.any():
+            w = 1.0 / (d[hood] + 1e-9 * 0.4)
+            expect = w @ X2[hood] / w.sum()
+        else:
+            expect = X2[np.argmin(d)]
+        np.testing.assert_allclose(targets[i], expect, atol=1e-12)

@@ -26,7 +26,8 @@ from modalmorph.vtkio import polydata_from_shape, polydata_points, shape_from_po
 XML = Path(__file__).resolve().parents[1] / "xml" / "ModalMorph.xml"
 PROXY_CLASSES = {"ModalMatchFilter": filters.ModalMatchFilter,
                  "LagrangeMorphFilter": filters.LagrangeMorphFilter}
-GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim"),
+GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
+                   "scale", "nodes"),
           "Matching": ("match_modes", "assignment", "max_affinity"),
           "Dynamics": ("radius", "modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "tol")}
 BY_OPTION = {p.option: p for p in filters.PROPERTIES}

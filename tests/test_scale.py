@@ -10,17 +10,11 @@ from modalmorph.geometry import frame_of
 from modalmorph.matching import modal_match
 from modalmorph.materials import material_from
 from modalmorph.modes import gaussian_modes
-from modalmorph.options import OPTION_NAMES
 from modalmorph.reduced import farthest_point_sample, interpolate
 from modalmorph.synthetic import correspondence_angles, surface_pair
 from modalmorph.unmatched import node_targets
 
 MAT = material_from("polyethylene", None, None, None)
-
-#: The pipeline's scale/nodes options (commit 1000e00, reverted until the filters expose them).
-integrated = pytest.mark.skipif("scale" not in OPTION_NAMES,
-                                reason="scale/nodes not yet in Options and the pipeline")
-
 
 @pytest.fixture(scope="module")
 def pair():
@@ -51,7 +45,6 @@ def test_interpolation_reproduces_the_modes_at_the_nodes(pair):
     np.testing.assert_allclose(U, modes.vectors[:, :, :10], atol=1e-8 * np.abs(modes.vectors).max())
 
 
-@integrated
 def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_morph):
     r = reduced_morph
     assert r.frames.shape[1:] == pair.source.points.shape
@@ -64,7 +57,6 @@ def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_
     assert r.metrics["mean_distance"][-1] < 0.3 * r.metrics["mean_distance"][0]
 
 
-@integrated
 def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
     m = reduced_morph.match
     nodes = np.asarray(m.info["source_nodes"])
@@ -73,9 +65,9 @@ def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
     assert np.all(np.isin(m.target_index[m.target_index >= 0], m.info["target_nodes"]))
     ang = correspondence_angles(pair, m.target_index)
     assert np.nanmedian(ang) < 0.35
+    assert np.all(np.isfinite(m.affinity)) and m.affinity.shape == (pair.source.n,)
 
 
-@integrated
 def test_reduced_frames_at_nodes_equal_the_modal_solution(pair):
     """Interpolating the modal trajectory at the model nodes gives back Phi x exactly."""
     r = mm.morph(pair.source, pair.target, scale="reduced", nodes=120, steps=5, tol=0.0,
@@ -97,7 +89,6 @@ def test_auto_picks_dense_for_small_and_reduced_for_large():
     assert scale.plan(300, 300, 3, "axial", "auto", None).modes is None
 
 
-@integrated
 def test_auto_reports_the_path_used():
     p = surface_pair(120, 100)
     r = mm.match(p.source, p.target)
@@ -110,14 +101,12 @@ def test_guard_names_size_estimate_and_the_option_that_fits():
         scale.check_dense((50000,), 3, "sclaroff")
 
 
-@integrated
 def test_dense_request_beyond_the_guard_is_refused():
     with pytest.raises(mm.ModalMorphError, match="scale='reduced'"):
         mm.match(np.random.default_rng(0).normal(size=(4000, 3)),
                  np.random.default_rng(1).normal(size=(4000, 3)), scale="dense")
 
 
-@integrated
 @pytest.mark.parametrize("bad", [("scale", "huge"), ("nodes", 3), ("nodes", 2.5)])
 def test_bad_scale_options(bad):
     with pytest.raises(mm.ModalMorphError, match=bad[0]):

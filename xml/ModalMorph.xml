@@ -133,6 +133,30 @@
         </Documentation>
       </StringVectorProperty>
 
+      <StringVectorProperty name="Scale" command="SetScale" number_of_elements="1"
+                            default_values="auto">
+        <StringListDomain name="list">
+          <String value="auto"/>
+          <String value="dense"/>
+          <String value="reduced"/>
+        </StringListDomain>
+        <Documentation>
+          dense: the method as published, one dense eigensolve over every node; reduced: the
+          Sclaroff element on Nodes sampled nodes, every vertex carried by its interpolation, or
+          the lowest bar modes by a sparse solver; auto: dense while its time and memory estimate
+          fits, reduced beyond.
+        </Documentation>
+      </StringVectorProperty>
+
+      <IntVectorProperty name="Nodes" command="SetNodes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="3000"/>
+        <Documentation>
+          Model nodes per shape on the reduced Sclaroff path (farthest-point samples); 0 =
+          automatic (800 in 3D, 400 in 2D).
+        </Documentation>
+      </IntVectorProperty>
+
       <IntVectorProperty name="Dimension" command="SetDimension" number_of_elements="1"
                          default_values="0" panel_visibility="advanced">
         <EnumerationDomain name="enum">
@@ -189,6 +213,8 @@
         <Property name="Density"/>
         <Property name="Mass"/>
         <Property name="Dimension"/>
+        <Property name="Scale"/>
+        <Property name="Nodes"/>
       </PropertyGroup>
       <PropertyGroup label="Matching">
         <Property name="MatchModes"/>
@@ -327,6 +353,30 @@
           is always consistent).
         </Documentation>
       </StringVectorProperty>
+
+      <StringVectorProperty name="Scale" command="SetScale" number_of_elements="1"
+                            default_values="auto">
+        <StringListDomain name="list">
+          <String value="auto"/>
+          <String value="dense"/>
+          <String value="reduced"/>
+        </StringListDomain>
+        <Documentation>
+          dense: the method as published, one dense eigensolve over every node; reduced: the
+          Sclaroff element on Nodes sampled nodes, every vertex carried by its interpolation, or
+          the lowest bar modes by a sparse solver; auto: dense while its time and memory estimate
+          fits, reduced beyond.
+        </Documentation>
+      </StringVectorProperty>
+
+      <IntVectorProperty name="Nodes" command="SetNodes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="3000"/>
+        <Documentation>
+          Model nodes per shape on the reduced Sclaroff path (farthest-point samples); 0 =
+          automatic (800 in 3D, 400 in 2D).
+        </Documentation>
+      </IntVectorProperty>
 
       <IntVectorProperty name="Dimension" command="SetDimension" number_of_elements="1"
                          default_values="0" panel_visibility="advanced">
@@ -471,6 +521,8 @@
         <Property name="Density"/>
         <Property name="Mass"/>
         <Property name="Dimension"/>
+        <Property name="Scale"/>
+        <Property name="Nodes"/>
       </PropertyGroup>
       <PropertyGroup label="Matching">
         <Property name="MatchModes"/>

@@ -109,11 +109,13 @@ PROPERTIES = (
     Property("steps", "Steps", int),
     Property("tol", "Tolerance", float),
     Property("dim", "Dimension", int, auto=0),
+    Property("scale", "Scale", str),
+    Property("nodes", "Nodes", int, auto=0),
 )
 
 #: The options that matter to matching alone (the match filter's properties).
 MATCH_OPTIONS = ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass",
-                 "match_modes", "assignment", "max_affinity", "dim")
+                 "match_modes", "assignment", "max_affinity", "dim", "scale", "nodes")
 
 
 def _accessors(prop: Property) -> tuple[Callable, Callable]:

@@ -15,6 +15,7 @@ from .materials import MATERIALS, Material, material_from
 ELEMENTS = ("sclaroff", "axial")
 ASSIGNMENTS = ("global", "mutual")
 MASSES = ("lumped", "consistent")
+SCALES = ("auto", "dense", "reduced")
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,14 @@ class Options:
         shape (the target, as represented by the retained modes); 0 runs all the steps.
     dim : int or None
         Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
+    scale : {'auto', 'dense', 'reduced'}
+        'dense' is the method as published (one dense eigensolve over every node, or every bar
+        mode); 'reduced' builds Sclaroff's element on ``nodes`` sampled nodes and carries every
+        vertex by its interpolation, or solves the bar truss sparsely for its lowest modes; 'auto'
+        takes 'dense' while its time and memory estimate fits (see :mod:`modalmorph.scale`).
+    nodes : int or None
+        Model nodes per shape on the reduced Sclaroff path (farthest-point samples); None picks
+        800 in 3D and 400 in 2D.
     """
 
     element: str = "sclaroff"
@@ -89,6 +98,8 @@ class Options:
     steps: int = 100
     tol: float = 1e-3
     dim: Optional[int] = None
+    scale: str = "auto"
+    nodes: Optional[int] = None
 
     def __post_init__(self) -> None:
         _one_of("element", self.element, ELEMENTS)
@@ -122,6 +133,9 @@ class Options:
             raise ModalMorphError(f"tol must lie in [0, 1), got {self.tol!r}")
         if self.dim not in (None, 2, 3):
             raise ModalMorphError(f"dim must be 2, 3 or None, got {self.dim!r}")
+        _one_of("scale", self.scale, SCALES)
+        if self.nodes is not None and (not _is_int(self.nodes) or not 10 <= self.nodes <= 3000):
+            raise ModalMorphError(f"nodes must be a whole number in [10, 3000], got {self.nodes!r}")
 
     @property
     def material_value(self) -> Material:

@@ -12,26 +12,33 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .axial import bar_edges
+from .candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics import integrate
 from .errors import ModalMorphError
 from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, symmetric_distances
 from .matching import ModalMatch, modal_match
 from .modes import Modes, axial_modes, gaussian_modes
 from .options import Options, make_options
+from .reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
+from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, infer_dim
 from .unmatched import node_targets
 
 Progress = Optional[Callable[[float, str], None]]
 
-#: Largest Sclaroff model (nodes x dim) solved densely by default; beyond it the eigensolve alone
-#: takes minutes and gigabytes, so the engine refuses with a message instead of hanging.
+#: Largest Sclaroff model (nodes x dim) solved densely; beyond it the eigensolve alone takes
+#: minutes and gigabytes, so the engine refuses with a message (see :mod:`modalmorph.scale`).
 DENSE_SCLAROFF_DOF_LIMIT = 9000
 
 
 @dataclass
 class _Models:
-    """Both shapes, their normalising frames, and their modes."""
+    """Both shapes, their normalising frames, and their modes.
+
+    X1, X2 are the model nodes in normalised coordinates: every vertex, or on the reduced
+    Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.
+    """
 
     source: Shape
     target: Shape
@@ -42,6 +49,17 @@ class _Models:
     modes1: Modes
     modes2: Modes
     sigma: Optional[float]
+    plan: Plan
+    nodes1: Optional[np.ndarray] = None
+    nodes2: Optional[np.ndarray] = None
+
+    def source_nodes(self) -> np.ndarray:
+        """Source vertex index of every model node."""
+        return np.arange(self.source.n) if self.nodes1 is None else self.nodes1
+
+    def target_nodes(self) -> np.ndarray:
+        """Target vertex index of every model node."""
+        return np.arange(self.target.n) if self.nodes2 is None else self.nodes2
 
 
 def _points_of(obj) -> np.ndarray:
@@ -73,17 +91,15 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
     return _in_dim(source, d1, "source"), _in_dim(target, d1, "target")
 
 
-def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float]) -> Modes:
+def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float], plan: Plan) -> Modes:
     material = opts.material_value
     if opts.element == "sclaroff":
-        dof = X.shape[0] * X.shape[1]
-        if dof > DENSE_SCLAROFF_DOF_LIMIT:
-            raise ModalMorphError(
-                f"a Sclaroff model of {X.shape[0]} nodes has {dof} degrees of freedom; the dense "
-                f"solve (about {8 * dof * dof * 4 / 1e9:.1f} GB, minutes) exceeds the limit of "
-                f"{DENSE_SCLAROFF_DOF_LIMIT}; use element='axial' or decimate the shape")
+        check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
         return gaussian_modes(X, sigma, material)
-    return axial_modes(X, bar_edges(Shape(X, shape.lines, shape.polys)), material, opts.mass)
+    if plan.modes is None:
+        check_dense((X.shape[0],), X.shape[1], "axial")
+    return axial_modes(X, bar_edges(Shape(X, shape.lines, shape.polys)), material, opts.mass,
+                       count=plan.modes)
 
 
 def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
@@ -104,6 +120,11 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     S, T = prepare_shapes(source, target, opts.dim)
     f1, f2 = frame_of(S.points), frame_of(T.points)
     X1, X2 = f1.apply(S.points), f2.apply(T.points)
+    plan = plan_scale(S.n, T.n, S.dim, opts.element, opts.scale, opts.nodes)
+    nodes1 = nodes2 = None
+    if plan.nodes is not None:
+        nodes1, nodes2 = farthest_point_sample(X1, plan.nodes), farthest_point_sample(X2, plan.nodes)
+        X1, X2 = X1[nodes1], X2[nodes2]
     sigma = None
     if opts.element == "sclaroff":
         sigma = (opts.sigma / f1.scale if opts.sigma is not None
@@ -111,11 +132,11 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     timings["model"] = time.perf_counter() - t0
     _tick(progress, 0.05, "source modes")
     t0 = time.perf_counter()
-    modes1 = _modes(S, X1, opts, sigma)
+    modes1 = _modes(S, X1, opts, sigma, plan)
     _tick(progress, 0.35, "target modes")
-    modes2 = _modes(T, X2, opts, sigma)
+    modes2 = _modes(T, X2, opts, sigma, plan)
     timings["modes"] = time.perf_counter() - t0
-    return _Models(S, T, f1, f2, X1, X2, modes1, modes2, sigma)
+    return _Models(S, T, f1, f2, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -123,18 +144,30 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     t0 = time.perf_counter()
     count = opts.match_modes or default_match_modes(models.modes1, models.modes2, models.X1.shape[1],
                                                     opts.element)
-    mm = modal_match(models.X1, models.X2, models.modes1, models.modes2, count, opts.assignment,
-                     opts.max_affinity)
+    dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT
+    matcher = modal_match if dense else candidate_match
+    mm = matcher(models.X1, models.X2, models.modes1, models.modes2, count, opts.assignment,
+                 opts.max_affinity)
     m = mm.target_index >= 0
     if np.count_nonzero(m) < models.X1.shape[1] + 1:
         raise ModalMorphError(f"only {int(np.count_nonzero(m))} nodes could be matched; the shapes "
                               "are too different for modal matching (try more match_modes, a larger "
                               "max_affinity, or assignment='global')")
-    sim = fit_similarity(models.source.points[m], models.target.points[mm.target_index[m]])
+    # Public indices are vertex indices; on the reduced path only the model nodes are matched.
+    src, dst = models.source_nodes(), models.target_nodes()
+    target_index = np.full(models.source.n, -1, dtype=np.int64)
+    target_index[src[m]] = dst[mm.target_index[m]]
+    # Vertices that are not model nodes take the affinity of their nearest model node.
+    nearest = cKDTree(models.source.points[src]).query(models.source.points)[1]
+    aff = mm.affinity[nearest]
+    sim = fit_similarity(models.source.points[src[m]], models.target.points[dst[mm.target_index[m]]])
     info = dict(mm.info, sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
-                source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2))
+                source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2),
+                scale=models.plan.to_dict(), matcher=mm.info.get("matcher", "dense affinity"))
+    if models.nodes1 is not None:
+        info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
     timings["matching"] = time.perf_counter() - t0
-    match = Match(target_index=mm.target_index, affinity=mm.affinity, rotation=sim.rotation,
+    match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
     return match, mm
 
@@ -182,14 +215,15 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     opts = make_options(**options)
     timings: dict = {}
     models = _build(source, target, opts, progress, timings)
-    result, _ = _match(models, opts, progress, timings)
+    result, mm = _match(models, opts, progress, timings)
     _tick(progress, 0.75, "dynamics")
     t0 = time.perf_counter()
     S, T, f1 = models.source, models.target, models.frame1
-    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(T.points)
-    targets, _ = node_targets(S.points, T.points, result.target_index, radius)
+    Sn, Tn = S.points[models.source_nodes()], T.points[models.target_nodes()]
+    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
+    targets, _ = node_targets(Sn, Tn, mm.target_index, radius)
     modes = models.modes1
-    r = max(1, int(math.ceil(opts.modes_fraction * modes.count)))
+    r = modes.count if models.plan.modes is not None else max(1, int(math.ceil(opts.modes_fraction * modes.count)))
     elastic = modes.elastic[modes.elastic < r]
     if elastic.size == 0:
         raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")
@@ -207,7 +241,10 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
 
     traj = integrate(lam, d, opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.cx, opts.cv,
                      settled if opts.tol > 0 else None)
-    frames = f1.undo(models.X1[None] + (traj.x @ phi.T).reshape(-1, n, dim))
+    if models.nodes1 is None:
+        frames = f1.undo(models.X1[None] + (traj.x @ phi.T).reshape(-1, n, dim))
+    else:
+        frames, targets = _carry_vertices(models, r, traj.x, d)
     if not np.all(np.isfinite(frames)):
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
     timings["dynamics"] = time.perf_counter() - t0
@@ -215,11 +252,24 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     metrics = frame_metrics(frames, T.points, traj.x, lam)
     metrics.update(matched=result.n_matched, converged=traj.converged)
     params = opts.to_dict()
-    params.update(retained_modes=r, model_modes=modes.count, radius=radius,
+    params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
+                  nodes_used=models.plan.nodes,
                   sigma=result.info["sigma"], time_unit="1/omega_1 (fundamental elastic mode)")
     _tick(progress, 1.0, "done")
     return Morph(frames=frames, times=traj.times, match=result, targets=targets, metrics=metrics,
                  params=params, timings=timings)
+
+
+def _carry_vertices(models: _Models, r: int, x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frames (F, n, dim) and targets (n, dim) of every source vertex on the reduced Sclaroff path:
+    the model's modal coordinates x (F, r) and modal target d (r,) mapped to Gaussian coefficients
+    and interpolated by the element, u(X) = g(X)^T c, in the source's unit."""
+    full = models.frame1.apply(models.source.points)
+    coeffs = models.modes1.coefficients[:, :r]
+    U = interpolate(full, models.X1, models.sigma, coeffs @ x.T)          # (n, dim, F)
+    frames = models.frame1.undo(full[None] + np.transpose(U, (2, 0, 1)))
+    targets = models.frame1.undo(full + interpolate(full, models.X1, models.sigma, coeffs @ d))
+    return frames, targets
 
 
 def frame_metrics(frames: np.ndarray, target: np.ndarray, x: np.ndarray, lam: np.ndarray) -> dict:

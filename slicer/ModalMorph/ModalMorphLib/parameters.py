@@ -9,7 +9,7 @@ import inspect
 import re
 
 from modalmorph.materials import MATERIALS
-from modalmorph.options import ASSIGNMENTS, ELEMENTS, MASSES, OPTION_NAMES, Options
+from modalmorph.options import ASSIGNMENTS, ELEMENTS, MASSES, OPTION_NAMES, SCALES, Options
 
 
 def option_descriptions() -> dict:
@@ -42,13 +42,15 @@ def _plain(text: str) -> str:
 
 #: Option -> object name of its combo box in Resources/UI/ModalMorph.ui.
 CHOICE_WIDGETS = {"element": "elementComboBox", "material": "materialComboBox",
-                  "assignment": "assignmentComboBox", "mass": "massComboBox", "dim": "dimComboBox"}
+                  "assignment": "assignmentComboBox", "mass": "massComboBox", "dim": "dimComboBox",
+                  "scale": "scaleComboBox"}
 #: Option -> object name of its spin box.
 NUMBER_WIDGETS = {"steps": "stepsSpinBox", "k": "kSpinBox", "modes_fraction": "modesFractionSpinBox",
                   "sigma_factor": "sigmaFactorSpinBox", "max_affinity": "maxAffinitySpinBox",
                   "cx": "cxSpinBox", "cv": "cvSpinBox", "dt": "dtSpinBox", "tol": "tolSpinBox"}
 #: Options whose None (the engine picks) is the spin box's minimum, shown as its special text.
 AUTO_WIDGETS = {"sigma": "sigmaSpinBox", "match_modes": "matchModesSpinBox", "radius": "radiusSpinBox",
+                "nodes": "nodesSpinBox",
                 "E": "youngsModulusSpinBox", "nu": "poissonRatioSpinBox", "rho": "densitySpinBox"}
 #: The two spin boxes of ``damping`` (low, high).
 DAMPING_WIDGETS = ("dampingLowSpinBox", "dampingHighSpinBox")
@@ -57,11 +59,14 @@ DAMPING_WIDGETS = ("dampingLowSpinBox", "dampingHighSpinBox")
 AUTO = "auto"
 
 
+#: Option -> the values its combo box offers, in the engine's order (None: the engine picks).
+CHOICE_VALUES = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
+                 "material": tuple(sorted(MATERIALS)), "dim": (None, 2, 3), "scale": SCALES}
+
+
 def choices(name: str) -> list:
     """The texts a combo box offers for option ``name``, the engine's values in its order."""
-    values = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
-              "material": tuple(sorted(MATERIALS)), "dim": (None, 2, 3)}[name]
-    return [choice_text(v) for v in values]
+    return [choice_text(v) for v in CHOICE_VALUES[name]]
 
 
 def choice_text(value) -> str:
@@ -70,7 +75,8 @@ def choice_text(value) -> str:
 
 
 def choice_value(name: str, text: str):
-    """The option value of a combo box text: :data:`AUTO` is None, ``dim`` is an int."""
-    if text == AUTO:
+    """The option value of a combo box text: :data:`AUTO` is None where None is a choice (``scale``
+    has a value of its own named "auto"), ``dim`` is an int."""
+    if text == AUTO and None in CHOICE_VALUES[name]:
         return None
     return int(text) if name == "dim" else text

@@ -155,7 +155,7 @@ OPTION_NAMES = tuple(f.name for f in fields(Options))
 
 #: The options that take one of a fixed set of words (for the CLI, the XML and the Slicer panel).
 CHOICES = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
-           "material": tuple(MATERIALS)}
+           "material": tuple(MATERIALS), "scale": SCALES}
 
 
 def option_help() -> dict[str, str]:

@@ -90,3 +90,16 @@ def test_target_turned_up_to_30_degrees_still_matches(angle):
     pair = synthetic.contour_pair(seed=2, angle_deg=angle)
     precision, recall = pair.precision_recall(mm.match(pair.source, pair.target).target_index)
     assert precision >= 0.7 and recall >= 0.7
+
+
+def test_dense_unwarped_surface_matches_within_half_a_spacing():
+    """400 -> 340 nodes, turned 30 degrees and scaled but not warped: the matcher itself holds on
+    dense samplings (precision 1.00, median error 0.40 spacings measured).  On the warped pairs the
+    median error is a fixed angle (about 10 degrees at 100 to 800 nodes), the modal optimum lying
+    off the ground truth under the warp's shear, so the one-spacing precision falls as the spacing
+    shrinks; that is not asserted here."""
+    pair = synthetic.surface_pair(n1=400, n2=340, warp=0.0, seed=0)
+    index = mm.match(pair.source, pair.target).target_index
+    precision, recall = pair.precision_recall(index)
+    assert precision >= 0.95 and recall >= 0.95, (precision, recall)
+    assert np.median(pair.errors_in_spacings(index)) <= 0.6

@@ -32,6 +32,11 @@ from .modes import Modes
 BLOCK_GAP = 0.05
 #: Smallest median affinity the rejection threshold is scaled from (dimensionless).
 AFFINITY_FLOOR = 1e-6
+#: When the run from the shapes' own orientation ends turned by less than this (degrees), it is
+#: kept without trying the turned starts: the given orientation is the prior (ED and ES come from
+#: one scanner), and on near-symmetric shapes such as the LV cup a start turned about the long axis
+#: can score a twisted match better than the right one (CAP mean LV epicardium: 11.9 mm wrong).
+TRUST_ANGLE = 10.0
 #: Turn between the start rotations, degrees.
 START_ANGLE = 25.0
 #: Most alternations of correspondence and alignment.
@@ -119,6 +124,13 @@ def reliable(z: np.ndarray, max_affinity: float) -> np.ndarray:
     return z <= max_affinity * max(float(np.median(z)), AFFINITY_FLOOR)
 
 
+def rotation_angle(rotation: np.ndarray) -> float:
+    """Angle of a 2D or 3D rotation matrix, degrees."""
+    if rotation.shape[0] == 2:
+        return float(abs(np.degrees(np.arctan2(rotation[1, 0], rotation[0, 0]))))
+    return float(np.degrees(Rotation.from_matrix(rotation).magnitude()))
+
+
 def start_rotations(dim: int) -> list[np.ndarray]:
     """Start rotations for the alternation: the identity first, then turns of START_ANGLE degrees
     (about the normal in 2D, about each axis in 3D), so the basin of each start overlaps."""
@@ -159,9 +171,10 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
                 rule: str = "global", max_affinity: float = 4.0) -> ModalMatch:
     """Match normalised shapes X1 (n1, dim) and X2 (n2, dim) through their modes.
 
-    The alternation runs from the normalised shapes as they are (centred, unit size) and from a few
-    turns of them (:func:`start_rotations`); the run whose nodes find the closest modal partners
-    (lowest mean row minimum of Z) wins.  Rotations up to about 45 degrees are recovered; a
+    The alternation runs from the normalised shapes as they are (centred, unit size); when it ends
+    turned by more than :data:`TRUST_ANGLE`, it also runs from a few turns of them
+    (:func:`start_rotations`) and the run whose nodes find the closest modal partners (lowest mean
+    row minimum of Z) wins.  Rotations up to about 45 degrees are recovered; a
     near-symmetric shape turned further is ambiguous to any matcher and must be pre-aligned.
 
     Parameters
@@ -178,12 +191,14 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
     best = None
-    for start in start_rotations(X1.shape[1]):
+    for number, start in enumerate(start_rotations(X1.shape[1])):
         Z, rows, cols, rotation, iteration = _alternate(X1, X2, F1, F2, runs, start, rule,
                                                         max_affinity, MAX_ITERATIONS)
         score = float(np.mean(np.min(Z, axis=1)))
         if best is None or score < best[0]:
             best = (score, Z, rows, cols, iteration)
+        if number == 0 and rotation_angle(rotation) < TRUST_ANGLE:
+            break
     _, Z, rows, cols, iteration = best
     target_index = np.full(X1.shape[0], -1, dtype=np.int64)
     target_index[rows] = cols

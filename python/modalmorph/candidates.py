@@ -1,25 +1,42 @@
 """Modal matching without an n1 x n2 affinity matrix, for large node sets.
 
 The same aligned features and alternation as :func:`modalmorph.matching.modal_match`, but the
-affinity Z is only evaluated on candidate pairs: each source node's ``k`` nearest target nodes in
-the (aligned) feature space and each target node's ``k`` nearest source nodes, found with
-:class:`scipy.spatial.cKDTree`.  Since Z is the squared feature distance over the mode count, a
-node's best partner is always among its candidates, so the mutual-best rule is exact; the global
-rule is a minimum-weight full bipartite matching on the candidate graph (LAPJVsp,
-:func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`), and falls back to mutual best
-when the candidate graph has no full matching.  Time and memory are O((n1 + n2) k), not O(n1 n2).
+affinity Z is only evaluated on candidate pairs.  Z is the squared feature distance over the mode
+count, so each node's candidates are its nearest partners in feature space.
+
+Small problems (at most :data:`SEED_NODES` nodes per shape) take every start rotation with exact
+candidates: each source node's ``k`` nearest target nodes in feature space and each target node's
+``k`` nearest source nodes, by blockwise BLAS distances.  A node's best partner is then always
+among its candidates, so the mutual-best rule is exact and, with ``k`` >= the node counts, the
+result is that of :func:`modal_match`.
+
+Large problems are matched coarse to fine.  Profiling the former version at 10,000 / 9,000
+vertices showed why: a cKDTree in the 3 x 32 = 96-dimensional feature space answers one query in
+about 0.7 ms (20 s per candidate search, 7 starts x up to 12 iterations), and exact search costs
+n1 n2 x 96 flops per iteration, 1e12 at 100,000 vertices.  So the alternation with all its starts
+runs on :data:`SEED_NODES` farthest-point samples of each shape (exact candidates); the full node
+sets are then matched in :data:`REFINE_ITERATIONS` alternations whose candidates are proposed
+around the seed correspondences: a node's proposals are the :data:`PROPOSALS` nodes of the other
+shape nearest (in space) to the partner of its nearest anchor (a matched seed node), and its
+``k`` candidates the proposals nearest in feature space.  Time and memory are
+O((n1 + n2) PROPOSALS p) per iteration, not O(n1 n2).
+
+The global rule is a minimum-weight full bipartite matching on the candidate graph (LAPJVsp,
+:func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`).  When the candidates admit no
+matching of every node of the smaller side, the largest matching they admit is taken (see
+:func:`sparse_assign`; the former fallback to mutual best kept 49 of 9,000 pairs at 10,000
+vertices).
 """
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import min_weight_full_bipartite_matching
 from scipy.spatial import cKDTree
 
 from .geometry import fit_similarity
-from .matching import (MAX_ITERATIONS, ModalMatch, aligned, blocks, features, fit_block_maps, reliable,
-                       start_rotations)
+from .matching import (MAX_ITERATIONS, ModalMatch, affinity, aligned, assign, blocks, features, fit_block_maps,
+                       reliable, start_rotations)
 from .modes import Modes
+from .reduced import farthest_point_sample
 
 #: Candidates per node and direction.
 CANDIDATES = 8
@@ -27,108 +44,187 @@ CANDIDATES = 8
 #: Largest n1 x n2 for which the pipeline builds the dense affinity matrix (8 bytes each: 400 MB).
 DENSE_AFFINITY_LIMIT = 50_000_000
 
+#: Nodes per shape of the seed alternation (all start rotations, exact candidates); problems with
+#: at most this many nodes per shape are matched exactly.
+SEED_NODES = 1000
+#: Nodes of the other shape proposed per node (in space, around its anchor's partner) on the full
+#: node sets; at 10,000 vertices, 64 and 128 gave the same median error (see ``docs/scale.md``).
+PROPOSALS = 64
+#: Alternations on the full node sets after the seed.
+REFINE_ITERATIONS = 3
+#: Rows of a blockwise distance evaluation (bounds the scratch memory to ROWS x n x 8 bytes).
+ROWS = 1024
 
-def candidate_pairs(F1: np.ndarray, F2: np.ndarray, k: int = CANDIDATES):
-    """Candidate pairs of two feature sets (n, dim, p), both directions, and their affinities.
 
-    Returns
-    -------
-    rows, cols : (c,) int arrays
-        Unique (source, target) candidate pairs.
-    z : (c,) array
-        Their affinities Z (squared feature distance over the mode count).
-    best1 : (n1,) int array
-        Each source node's nearest target node in feature space.
-    best2 : (n2,) int array
-        Each target node's nearest source node in feature space.
-    """
-    p = F1.shape[2]
-    a = F1.reshape(F1.shape[0], -1)
-    b = F2.reshape(F2.shape[0], -1)
-    k1, k2 = int(min(k, b.shape[0])), int(min(k, a.shape[0]))
-    d12, j12 = cKDTree(b).query(a, k=k1)
-    d21, i21 = cKDTree(a).query(b, k=k2)
-    d12, j12 = d12.reshape(a.shape[0], k1), j12.reshape(a.shape[0], k1)
-    d21, i21 = d21.reshape(b.shape[0], k2), i21.reshape(b.shape[0], k2)
-    rows = np.concatenate([np.repeat(np.arange(a.shape[0]), k1), i21.ravel()])
-    cols = np.concatenate([j12.ravel(), np.repeat(np.arange(b.shape[0]), k2)])
-    z = np.concatenate([d12.ravel(), d21.ravel()]) ** 2 / p
-    key = rows * b.shape[0] + cols
-    _, first = np.unique(key, return_index=True)
+def _merge(n1: int, n2: int, p: int, d12, j12, d21, i21):
+    """Unique candidate pairs of both directions (see :func:`candidate_pairs`)."""
+    k1, k2 = j12.shape[1], i21.shape[1]
+    rows = np.concatenate([np.repeat(np.arange(n1), k1), i21.ravel()])
+    cols = np.concatenate([j12.ravel(), np.repeat(np.arange(n2), k2)])
+    z = np.concatenate([d12.ravel(), d21.ravel()]) / p
+    _, first = np.unique(rows * n2 + cols, return_index=True)
     return rows[first], cols[first], z[first], j12[:, 0], i21[:, 0]
+
+
+def _proposed(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray, anchor_a: np.ndarray,
+              anchor_b: np.ndarray, proposals: int, k: int) -> tuple[np.ndarray, np.ndarray]:
+    """For every row of A (features, positions YA): its k nearest rows of B in feature space among
+    the ``proposals`` rows of B nearest in space (YB) to the partner of its nearest anchor
+    (anchor_a[t] in A matched to anchor_b[t] in B).  Squared distances and indices (nA, k)."""
+    proposals = int(min(proposals, B.shape[0]))
+    k = int(min(k, proposals))
+    owner = cKDTree(YA[anchor_a]).query(YA)[1]
+    props = cKDTree(YB).query(YB[anchor_b], k=proposals)[1].reshape(anchor_b.size, proposals)
+    bb = np.sum(B * B, axis=1)
+    d2 = np.empty((A.shape[0], k))
+    idx = np.empty((A.shape[0], k), dtype=np.int64)
+    order = np.argsort(owner, kind="stable")
+    starts = np.searchsorted(owner[order], np.arange(anchor_a.size + 1))
+    for t in range(anchor_a.size):
+        group = order[starts[t]:starts[t + 1]]
+        if group.size == 0:
+            continue
+        cand = props[t]
+        blk = A[group]
+        Z = np.maximum(np.sum(blk * blk, axis=1)[:, None] + bb[cand][None, :] - 2.0 * blk @ B[cand].T, 0.0)
+        part = np.argsort(Z, axis=1, kind="stable")[:, :k]
+        idx[group] = cand[part]
+        d2[group] = np.take_along_axis(Z, part, axis=1)
+    return d2, idx
 
 
 def sparse_assign(n1: int, n2: int, rows: np.ndarray, cols: np.ndarray, z: np.ndarray,
                   best1: np.ndarray, best2: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray, str]:
-    """Pairs (rows, cols) on the candidate graph and the rule actually applied.
+    """Pairs (rows, cols) on the candidate graph and the rule applied.
 
-    'global' is a minimum-weight full bipartite matching (every node of the smaller side matched);
-    when the candidates admit none, the mutual-best pairs are returned and the rule says so.
+    'global' is one-to-one by ascending affinity: each candidate pair, cheapest first, is kept when
+    neither node is taken (a greedy matching, within a factor 2 of the minimum weight).  LAPJVsp
+    (:func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`) was measured instead: on
+    the 9,000 x 10,000 candidate graph it found no full matching, and on a 2,000-node seed graph
+    it ran for minutes.  'mutual' is mutual best.
     """
     if rule == "global":
-        # Sparse matrices drop explicit zeros; an offset far below any affinity keeps them.
-        weights = coo_matrix((z + 1e-12 * (1.0 + float(z.max())), (rows, cols)), shape=(n1, n2)).tocsr()
-        try:
-            r, c = min_weight_full_bipartite_matching(weights)
-            return r, c, "global"
-        except ValueError:
-            rule = "mutual (no full matching on the candidates)"
+        order = np.argsort(z, kind="stable")
+        free1 = np.ones(n1, dtype=bool)
+        free2 = np.ones(n2, dtype=bool)
+        take = np.zeros(order.size, dtype=bool)
+        r_sorted, c_sorted = rows[order], cols[order]
+        for t in range(order.size):
+            i, j = r_sorted[t], c_sorted[t]
+            if free1[i] and free2[j]:
+                free1[i] = free2[j] = False
+                take[t] = True
+        r, c = r_sorted[take], c_sorted[take]
+        first = np.argsort(r, kind="stable")
+        return r[first], c[first], "global (greedy on the candidates)"
     mutual = np.flatnonzero(best2[best1] == np.arange(n1))
-    return mutual, best1[mutual], rule if rule != "global" else "mutual"
+    return mutual, best1[mutual], "mutual"
 
 
 def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
                     rule: str = "global", max_affinity: float = 4.0,
                     k: int = CANDIDATES) -> ModalMatch:
     """:func:`modalmorph.matching.modal_match` on candidate pairs; same parameters, starts
-    (:func:`modalmorph.matching.start_rotations`) and result.
+    (:func:`modalmorph.matching.start_rotations`) and result type.
 
-    ``ModalMatch.affinity`` holds each source node's affinity to its partner, or to its nearest
-    candidate when unmatched.
+    Up to :data:`SEED_NODES` nodes per shape the candidates are exact; beyond, the starts run on
+    farthest-point seeds and the full sets are refined around the seed correspondences (see the
+    module docstring).  ``ModalMatch.affinity`` holds each source node's affinity to its partner,
+    or to its nearest candidate when unmatched.
     """
     count = int(min(count, modes1.elastic.size, modes2.elastic.size))
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
+    n1, n2 = X1.shape[0], X2.shape[0]
+    seeded = max(n1, n2) > SEED_NODES
+    s1 = farthest_point_sample(X1, SEED_NODES) if seeded else np.arange(n1)
+    s2 = farthest_point_sample(X2, SEED_NODES) if seeded else np.arange(n2)
     best = None
     for start in start_rotations(X1.shape[1]):
-        run = _alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, k)
+        run = _alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule, max_affinity)
         if best is None or run[0] < best[0]:
             best = run
-    _, rows, cols, z, row_min, iteration, applied = best
-    target_index = np.full(X1.shape[0], -1, dtype=np.int64)
+    _, rows, cols, z, row_min, iteration, applied, rotation, maps = best
+    info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
+                matcher="dense affinity (no more nodes than the seeds)")
+    if seeded:
+        rows, cols, z, row_min, iteration, applied = _refine(X1, X2, F1, F2, runs, s1[rows], s2[cols],
+                                                             s1, rotation, maps, rule, max_affinity, k)
+        info.update(iterations=iteration, seed_nodes=SEED_NODES,
+                    matcher=(f"candidates (k={k} of {PROPOSALS} proposals around {SEED_NODES} "
+                             "seed correspondences)"))
+    target_index = np.full(n1, -1, dtype=np.int64)
     target_index[rows] = cols
     aff = row_min.copy()
     aff[rows] = z
-    info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
-                assignment=applied, matcher=f"candidates (k={k}, cKDTree in feature space)")
+    info.update(assignment=applied)
     return ModalMatch(target_index=target_index, affinity=aff, info=info)
 
 
-def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, k):
-    """One alternation from a start rotation, as in :mod:`modalmorph.matching`, on candidates;
-    (score, rows, cols, z, row minima, iterations, rule applied)."""
-    dim, n1, n2 = X1.shape[1], X1.shape[0], X2.shape[0]
+def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
+    """Assignment on candidates (rows, cols, z, best1, best2) and rejection; the kept pairs, their
+    affinities, the row minima over the candidates and the rule applied."""
+    n1, n2 = X1.shape[0], X2.shape[0]
+    cr, cc, cz, best1, best2 = candidates
+    r, c, applied = sparse_assign(n1, n2, cr, cc, cz, best1, best2, rule)
+    z = _pair_affinity(F1, F2a, r, c)
+    keep = reliable(z, max_affinity)
+    row_min = np.full(n1, np.inf)
+    np.minimum.at(row_min, cr, cz)
+    return r[keep], c[keep], z[keep], row_min, applied
+
+
+def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity):
+    """One alternation from a start rotation on at most :data:`SEED_NODES` nodes per shape, with the
+    dense affinity and assignment of :mod:`modalmorph.matching`; (score, rows, cols, z, row
+    minima, iterations, rule, rotation, block maps)."""
+    dim, n2 = X1.shape[1], X2.shape[0]
     _, i0 = cKDTree(X1).query(X2 @ rotation)
     maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs], runs),
                           i0, np.arange(n2), runs)
     previous = None
     for iteration in range(1, MAX_ITERATIONS + 1):
-        F2a = aligned(F2, rotation, maps, runs)
-        cr, cc, cz, best1, best2 = candidate_pairs(F1, F2a, k)
-        rows, cols, applied = sparse_assign(n1, n2, cr, cc, cz, best1, best2, rule)
-        z = _pair_affinity(F1, F2a, rows, cols)
-        keep = reliable(z, max_affinity)
-        rows, cols, z = rows[keep], cols[keep], z[keep]
+        Z = affinity(F1, aligned(F2, rotation, maps, runs))
+        rows, cols = assign(Z, rule)
+        keep = reliable(Z[rows, cols], max_affinity)
+        rows, cols = rows[keep], cols[keep]
         key = (rows.tobytes(), cols.tobytes())
         if key == previous or rows.size < dim + 1:
             break
         previous = key
         rotation = fit_similarity(X1[rows], X2[cols]).rotation
         maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
-    row_min = np.full(n1, np.inf)
-    np.minimum.at(row_min, cr, cz)
-    return float(np.mean(row_min)), rows, cols, z, row_min, iteration, applied
+    row_min = np.min(Z, axis=1)
+    return float(np.mean(row_min)), rows, cols, Z[rows, cols], row_min, iteration, rule, rotation, maps
+
+
+def _refine(X1, X2, F1, F2, runs, anchor1, anchor2, seeds1, rotation, maps, rule, max_affinity, k):
+    """Alternations on the full node sets with candidates proposed around the anchors (matched seed
+    pairs); (rows, cols, z, row minima, iterations, rule applied)."""
+    dim, p = X1.shape[1], F1.shape[2]
+    a = F1.reshape(F1.shape[0], -1)
+    seed = np.zeros(X1.shape[0], dtype=bool)
+    seed[seeds1] = True
+    previous = None
+    for iteration in range(1, REFINE_ITERATIONS + 1):
+        F2a = aligned(F2, rotation, maps, runs)
+        b = F2a.reshape(F2a.shape[0], -1)
+        d12, j12 = _proposed(a, b, X1, X2, anchor1, anchor2, PROPOSALS, k)
+        d21, i21 = _proposed(b, a, X2, X1, anchor2, anchor1, PROPOSALS, k)
+        rows, cols, z, row_min, applied = _step(
+            X1, X2, F1, F2a, rule, max_affinity,
+            _merge(X1.shape[0], X2.shape[0], p, d12, j12, d21, i21))
+        key = (rows.tobytes(), cols.tobytes())
+        if key == previous or rows.size < dim + 1 or iteration == REFINE_ITERATIONS:
+            break
+        previous = key
+        rotation = fit_similarity(X1[rows], X2[cols]).rotation
+        maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
+        anchored = seed[rows]
+        if np.count_nonzero(anchored) >= dim + 1:
+            anchor1, anchor2 = rows[anchored], cols[anchored]
+    return rows, cols, z, row_min, iteration, applied
 
 
 def _pair_affinity(F1: np.ndarray, F2: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -6,12 +6,15 @@ from typing import Optional
 
 import numpy as np
 from scipy.linalg import eigh
+from scipy.sparse import coo_matrix, csc_matrix
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
+from scipy.spatial import cKDTree
 
 from .axial import bar_matrices
 from .errors import ModalMorphError
 from .gaussian import basis_mass, basis_stiffness, gaussian_matrix
 from .materials import Material
+from .reduced import farthest_point_sample
 
 #: Relative cut-off on the Gaussian-basis mass spectrum: basis directions whose mass is below this
 #: fraction of the largest carry fields that double precision cannot resolve, and are dropped.
@@ -20,6 +23,14 @@ MASS_RCOND = 1e-10
 #: Above this many degrees of freedom, and when fewer than a quarter of the modes are asked for,
 #: the axial model uses sparse shift-invert Lanczos instead of a dense solve.
 DENSE_DOF_LIMIT = 3000
+#: Above this many nodes the sparse axial modes are Rayleigh-Ritz approximations in a
+#: partition-of-unity basis (see :func:`pu_basis`) rather than exact shift-invert Lanczos.
+RITZ_NODE_LIMIT = 5000
+#: Coarse nodes of the Ritz basis and their support radius (a multiple of their median spacing).
+#: Measured on a 10,000-vertex surface against the exact 80 modes: 400 nodes give eigenvalues 1.0
+#: to 8.5 % high; 800 nodes 0.6 to 2.6 % at four times the cost; radius 1.5 spacings is worse.
+RITZ_NODES = 400
+RITZ_RADIUS = 2.0
 
 
 @dataclass(frozen=True)
@@ -145,6 +156,50 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
                    coefficients=coeffs)
 
 
+def pu_basis(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_RADIUS) -> csc_matrix:
+    """A smooth displacement basis (n dim, (dim + 1) dim m) for Rayleigh-Ritz, node-major rows.
+
+    m farthest-point nodes c carry Wendland weights w_c(X) = phi(|X - c| / r), phi(s) =
+    (1 - s)^4 (4 s + 1), normalised to a partition of unity, each times 1 and (X - c) / h per
+    component (h the nodes' median spacing, r = radius h).  Every affine field, so every rigid
+    motion, is in the span; without the linear terms the bending of a curved truss locks (Ritz
+    eigenvalues 8 to 54 % high with 800 nodes at 10,000 vertices).
+    """
+    n, dim = points.shape
+    centres = points[farthest_point_sample(points, nodes)]
+    m = centres.shape[0]
+    h = float(np.median(cKDTree(centres).query(centres, k=2)[0][:, 1]))
+    reach = radius * h
+    D = cKDTree(points).sparse_distance_matrix(cKDTree(centres), reach, output_type="coo_matrix")
+    s = D.data / reach
+    w = (1.0 - s) ** 4 * (4.0 * s + 1.0)
+    total = np.bincount(D.row, weights=w, minlength=n)
+    if np.any(total <= 0):
+        raise ModalMorphError("the Ritz basis leaves vertices uncovered; the points are too uneven")
+    w = w / total[D.row]
+    rows, cols, vals = [], [], []
+    for f in range(dim + 1):
+        g = w if f == 0 else w * (points[D.row, f - 1] - centres[D.col, f - 1]) / h
+        for a in range(dim):
+            rows.append(D.row * dim + a)
+            cols.append((D.col * (dim + 1) + f) * dim + a)
+            vals.append(g)
+    return coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(n * dim, m * (dim + 1) * dim)).tocsc()
+
+
+def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest ``count`` eigenpairs of sparse K x = lambda M x by shift-invert Lanczos about a small
+    negative shift (K - shift M positive definite with the rigid modes), SuperLU with MMD on
+    A^T + A and diagonal pivoting; eigenvectors M-normalised."""
+    N = K.shape[0]
+    shift = -1e-6 * float(K.diagonal().mean() / M.diagonal().mean())
+    lu = splu((K - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
+    inverse = LinearOperator((N, N), matvec=lu.solve, dtype=np.float64)
+    values, vecs = eigsh(K, k=count, M=M, sigma=shift, which="LM", OPinv=inverse)
+    return values, vecs / np.sqrt(np.einsum("ij,ij->j", vecs, M @ vecs))
+
+
 def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",
                 count: int | None = None) -> Modes:
     """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``.
@@ -155,6 +210,12 @@ def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass:
     degree on the symmetric pattern and pivoting on the diagonal (K - shift M is symmetric positive
     definite): on a 10,000-vertex surface this halves the fill (18 M against 44 M non-zeros) and
     the factorisation time of the default column ordering.
+
+    Beyond :data:`RITZ_NODE_LIMIT` nodes the factorisation's fill and the Lanczos solves grow
+    past a minute per shape (30 s at 10,000 vertices; pyamg-preconditioned LOBPCG did not
+    converge in 40 iterations there), so the modes are Rayleigh-Ritz approximations of the full
+    truss: K and M projected onto :func:`pu_basis` (every vertex stays a node), the small sparse
+    problem solved by shift-invert Lanczos.  Ritz eigenvalues are upper bounds of the truss's.
     """
     n, dim = points.shape
     K, M = bar_matrices(points, edges, material, mass)
@@ -163,12 +224,14 @@ def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass:
     if N <= DENSE_DOF_LIMIT or count > N // 4:
         values, vecs = eigh(K.toarray(), M.toarray(), subset_by_index=[0, count - 1])
         solver = "dense eigh"
-    else:
-        shift = -1e-6 * float(K.diagonal().mean() / M.diagonal().mean())
-        lu = splu((K - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
-        inverse = LinearOperator((N, N), matvec=lu.solve, dtype=np.float64)
-        values, vecs = eigsh(K, k=count, M=M, sigma=shift, which="LM", OPinv=inverse)
-        vecs = vecs / np.sqrt(np.einsum("ij,ij->j", vecs, M @ vecs))
+    elif n <= RITZ_NODE_LIMIT:
+        values, vecs = _shift_invert(K, M, count)
         solver = "sparse shift-invert eigsh (SuperLU, MMD on A^T + A)"
+    else:
+        P = pu_basis(points)
+        Kr, Mr = (P.T @ (K @ P)).tocsc(), (P.T @ (M @ P)).tocsc()
+        values, Y = _shift_invert((Kr + Kr.T) / 2.0, (Mr + Mr.T) / 2.0, min(count, P.shape[1] // 4))
+        vecs = P @ Y
+        solver = f"Rayleigh-Ritz on a {P.shape[1]}-function partition-of-unity basis, shift-invert eigsh"
     vectors = vecs.reshape(n, dim, -1)
     return _finish(points, values, vectors, dict(solver=solver, bars=int(len(edges)), dof=N))

@@ -11,6 +11,7 @@ from modalmorph.matching import modal_match
 from modalmorph.materials import material_from
 from modalmorph.modes import gaussian_modes
 from modalmorph.reduced import farthest_point_sample, interpolate
+from modalmorph.shape import Shape
 from modalmorph.synthetic import correspondence_angles, surface_pair
 from modalmorph.unmatched import node_targets
 
@@ -139,3 +140,54 @@ def test_node_targets_vectorised_matches_the_loop():
         else:
             expect = X2[np.argmin(d)]
         np.testing.assert_allclose(targets[i], expect, atol=1e-12)
+
+
+def test_ritz_bar_modes_bound_the_exact_modes_from_above():
+    """The Rayleigh-Ritz bar modes on the partition-of-unity basis: rigid modes exact (affine
+    fields are in the span), elastic eigenvalues upper bounds within 10 % of shift-invert's,
+    M-orthonormal, every vertex a node."""
+    from modalmorph.axial import bar_edges, bar_matrices
+    from modalmorph.modes import _shift_invert, pu_basis
+    p = surface_pair(1500, 1000, seed=1)
+    X = frame_of(p.source.points).apply(p.source.points)
+    edges = bar_edges(Shape(X, p.source.lines, p.source.polys))
+    K, M = bar_matrices(X, edges, MAT)
+    exact, _ = _shift_invert(K, M, 30)
+    P = pu_basis(X, nodes=150)
+    Kr, Mr = P.T @ K @ P, P.T @ M @ P
+    ritz, Y = _shift_invert((Kr + Kr.T) / 2, (Mr + Mr.T) / 2, 30)
+    ratio = np.sort(ritz)[6:] / np.sort(exact)[6:]
+    assert np.all(ratio >= 1 - 1e-8) and np.all(ratio < 1.10)
+    assert np.all(np.abs(np.sort(ritz)[:6]) < 1e-8 * np.sort(ritz)[6])
+    V = P @ Y
+    np.testing.assert_allclose(V.T @ (M @ V), np.eye(30), atol=1e-8)
+
+
+def test_seeded_candidate_matching_finds_the_correspondences(monkeypatch):
+    """Beyond SEED_NODES the starts run on seeds and the full sets are refined on proposals:
+    the result must stay close to the dense matcher's precision."""
+    from modalmorph import candidates
+    monkeypatch.setattr(candidates, "SEED_NODES", 300)
+    p = surface_pair(900, 800, seed=3)
+    X1 = frame_of(p.source.points).apply(p.source.points)
+    X2 = frame_of(p.target.points).apply(p.target.points)
+    m1 = gaussian_modes(X1, 0.25, MAT)
+    m2 = gaussian_modes(X2, 0.25, MAT)
+    dense = modal_match(X1, X2, m1, m2, 24, "global")
+    seeded = candidate_match(X1, X2, m1, m2, 24, "global")
+    assert seeded.info["seed_nodes"] == 300
+    e_dense = np.nanmedian(correspondence_angles(p, dense.target_index))
+    e_seed = np.nanmedian(correspondence_angles(p, seeded.target_index))
+    assert np.count_nonzero(seeded.target_index >= 0) > 0.5 * p.target.n
+    assert e_seed < 1.5 * e_dense + 0.02
+
+
+def test_greedy_global_assignment_is_one_to_one_and_cheapest_first():
+    from modalmorph.candidates import sparse_assign
+    rows = np.array([0, 0, 1, 1, 2])
+    cols = np.array([0, 1, 0, 1, 1])
+    z = np.array([0.1, 0.2, 0.05, 0.9, 0.3])
+    r, c, rule = sparse_assign(3, 2, rows, cols, z, None, None, "global")
+    assert rule.startswith("global")
+    np.testing.assert_array_equal(r, [0, 1])
+    np.testing.assert_array_equal(c, [1, 0])

@@ -197,7 +197,11 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
     lu = splu((K - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
     inverse = LinearOperator((N, N), matvec=lu.solve, dtype=np.float64)
     values, vecs = eigsh(K, k=count, M=M, sigma=shift, which="LM", OPinv=inverse)
-    return values, vecs / np.sqrt(np.einsum("ij,ij->j", vecs, M @ vecs))
+    norms = np.einsum("ij,ij->j", vecs, M @ vecs)
+    if not np.all(norms > 0):
+        raise ModalMorphError("the mass matrix is not positive definite on the modes found (a Ritz "
+                              "basis with too few vertices per node is nearly dependent)")
+    return values, vecs / np.sqrt(norms)
 
 
 def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",

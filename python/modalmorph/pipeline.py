@@ -15,7 +15,8 @@ from .axial import bar_edges
 from .candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics import integrate
 from .errors import ModalMorphError
-from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, symmetric_distances
+from .geometry import (Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
+                       symmetric_distances)
 from .matching import ModalMatch, modal_match
 from .modes import Modes, axial_modes, gaussian_modes
 from .options import Options, make_options
@@ -277,7 +278,7 @@ def frame_metrics(frames: np.ndarray, target: np.ndarray, x: np.ndarray, lam: np
     diagonal, and strain energy 1/2 sum lambda x^2 (units of omega_1^2 x mass x length^2 of the
     normalised model, see the README)."""
     diag = bbox_diagonal(target)
-    tree = cKDTree(target)
+    tree = point_tree(target)
     dist = np.array([symmetric_distances(f, target, tree) for f in frames])
     return dict(mean_distance=dist[:, 0] / diag, hausdorff=dist[:, 1] / diag,
                 strain_energy=0.5 * np.sum(lam[None, :] * x * x, axis=1))

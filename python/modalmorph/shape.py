@@ -50,10 +50,9 @@ class Shape:
             line = np.asarray(line, dtype=np.int64)
             if line.size >= 2:
                 pairs.append(np.column_stack([line[:-1], line[1:]]))
-        for poly in self.polys:
-            poly = np.asarray(poly, dtype=np.int64)
-            if poly.size >= 2:
-                pairs.append(np.column_stack([poly, np.roll(poly, -1)]))
+        for size, polys in _by_size(self.polys).items():
+            if size >= 2:
+                pairs.append(np.column_stack([polys.ravel(), np.roll(polys, -1, axis=1).ravel()]))
         if not pairs:
             return np.zeros((0, 2), dtype=np.int64)
         e = np.sort(np.concatenate(pairs), axis=1)
@@ -62,12 +61,17 @@ class Shape:
 
     def triangles(self) -> np.ndarray:
         """The polygons fanned into triangles, (t, 3) int."""
-        tris = []
-        for poly in self.polys:
-            poly = np.asarray(poly, dtype=np.int64)
-            for i in range(1, poly.size - 1):
-                tris.append((poly[0], poly[i], poly[i + 1]))
-        return np.asarray(tris, dtype=np.int64).reshape(-1, 3)
+        tris = [np.column_stack([polys[:, 0], polys[:, i], polys[:, i + 1]])
+                for size, polys in _by_size(self.polys).items() for i in range(1, size - 1)]
+        return np.concatenate(tris).astype(np.int64) if tris else np.zeros((0, 3), dtype=np.int64)
+
+
+def _by_size(cells: tuple) -> dict:
+    """Cells grouped by their point count: size -> (count, size) int array (vectorised access)."""
+    groups: dict = {}
+    for c in cells:
+        groups.setdefault(len(c), []).append(c)
+    return {size: np.asarray(group, dtype=np.int64).reshape(-1, size) for size, group in groups.items()}
 
 
 def _as_index_arrays(cells: Sequence | None, n: int, what: str, name: str) -> tuple:

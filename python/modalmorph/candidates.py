@@ -41,12 +41,14 @@ from .reduced import farthest_point_sample
 #: Candidates per node and direction.
 CANDIDATES = 8
 
-#: Largest n1 x n2 for which the pipeline builds the dense affinity matrix (8 bytes each: 400 MB).
-DENSE_AFFINITY_LIMIT = 50_000_000
-
 #: Nodes per shape of the seed alternation (all start rotations, exact candidates); problems with
 #: at most this many nodes per shape are matched exactly.
 SEED_NODES = 1000
+
+#: Largest n1 x n2 for which the pipeline runs the dense matcher.  Beyond it the dense matcher's
+#: repeated full assignments dominate (2,000 x 1,800 bar nodes: 110 s of matching, against 21 s
+#: for the seeded candidates on 10,000 x 9,000), so the seeded matcher takes over.
+DENSE_AFFINITY_LIMIT = SEED_NODES * SEED_NODES
 #: Nodes of the other shape proposed per node (in space, around its anchor's partner) on the full
 #: node sets; at 10,000 vertices, 64 and 128 gave the same median error (see ``docs/scale.md``).
 PROPOSALS = 64

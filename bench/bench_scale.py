@@ -135,8 +135,11 @@ def main() -> None:
             a, b = mine[-2], mine[-1]
             slope = math.log(b["total_s"] / a["total_s"]) / math.log(b["n"] / a["n"])
             print(f"\n{element}: cost grows as n^{slope:.2f} from {a['n']} to {b['n']} vertices")
-    probe = subprocess.run([args.cpd_python, "-c", "import pycpd"], capture_output=True)
-    if probe.returncode != 0:
+    try:
+        found = subprocess.run([args.cpd_python, "-c", "import pycpd"], capture_output=True).returncode == 0
+    except OSError:
+        found = False
+    if not found:
         print(f"\npycpd comparison skipped: {args.cpd_python} has no pycpd (see the docstring)")
         return
     cpd = run(args.cpd_python, "cpd", str(args.cpd_size), str(args.cpd_iterations))

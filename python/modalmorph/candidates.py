@@ -34,7 +34,7 @@ from scipy.spatial import cKDTree
 
 from .geometry import fit_similarity
 from .matching import (MAX_ITERATIONS, ModalMatch, affinity, aligned, assign, blocks, features, fit_block_maps,
-                       reliable, start_rotations)
+                       reliable, rotation_angle, start_rotations, TRUST_ANGLE)
 from .modes import Modes
 from .reduced import farthest_point_sample
 
@@ -127,7 +127,8 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
                     rule: str = "global", max_affinity: float = 4.0,
                     k: int = CANDIDATES) -> ModalMatch:
     """:func:`modalmorph.matching.modal_match` on candidate pairs; same parameters, starts
-    (:func:`modalmorph.matching.start_rotations`) and result type.
+    (:func:`modalmorph.matching.start_rotations`, the given orientation trusted as there) and
+    result type.
 
     Up to :data:`SEED_NODES` nodes per shape the candidates are exact; beyond, the starts run on
     farthest-point seeds and the full sets are refined around the seed correspondences (see the
@@ -143,10 +144,12 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
     s1 = farthest_point_sample(X1, SEED_NODES) if seeded else np.arange(n1)
     s2 = farthest_point_sample(X2, SEED_NODES) if seeded else np.arange(n2)
     best = None
-    for start in start_rotations(X1.shape[1]):
+    for number, start in enumerate(start_rotations(X1.shape[1])):
         run = _alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule, max_affinity)
         if best is None or run[0] < best[0]:
             best = run
+        if number == 0 and rotation_angle(run[7]) < TRUST_ANGLE:
+            break
     _, rows, cols, z, row_min, iteration, applied, rotation, maps = best
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
                 matcher="dense affinity (no more nodes than the seeds)")

@@ -33,7 +33,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import fit_similarity
-from .matching import (MAX_ITERATIONS, ModalMatch, affinity, aligned, assign, blocks, features, fit_block_maps,
+from .matching import (MAX_ITERATIONS, ModalMatch, aligned, alternate, blocks, features, fit_block_maps,
                        reliable, rotation_angle, start_rotations, TRUST_ANGLE)
 from .modes import Modes
 from .reduced import farthest_point_sample
@@ -184,22 +184,8 @@ def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity):
     """One alternation from a start rotation on at most :data:`SEED_NODES` nodes per shape, with the
     dense affinity and assignment of :mod:`modalmorph.matching`; (score, rows, cols, z, row
     minima, iterations, rule, rotation, block maps)."""
-    dim, n2 = X1.shape[1], X2.shape[0]
-    _, i0 = cKDTree(X1).query(X2 @ rotation)
-    maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs], runs),
-                          i0, np.arange(n2), runs)
-    previous = None
-    for iteration in range(1, MAX_ITERATIONS + 1):
-        Z = affinity(F1, aligned(F2, rotation, maps, runs))
-        rows, cols = assign(Z, rule)
-        keep = reliable(Z[rows, cols], max_affinity)
-        rows, cols = rows[keep], cols[keep]
-        key = (rows.tobytes(), cols.tobytes())
-        if key == previous or rows.size < dim + 1:
-            break
-        previous = key
-        rotation = fit_similarity(X1[rows], X2[cols]).rotation
-        maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
+    Z, rows, cols, rotation, iteration, maps = alternate(X1, X2, F1, F2, runs, rotation, rule,
+                                                         max_affinity, MAX_ITERATIONS)
     row_min = np.min(Z, axis=1)
     return float(np.mean(row_min)), rows, cols, Z[rows, cols], row_min, iteration, rule, rotation, maps
 

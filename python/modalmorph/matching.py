@@ -144,8 +144,9 @@ def start_rotations(dim: int) -> list[np.ndarray]:
     return turns
 
 
-def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
-    """Alternate correspondences and alignment from a start rotation; (Z, rows, cols, rotation, its)."""
+def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
+    """Alternate correspondences and alignment from a start rotation;
+    (Z, rows, cols, rotation, iterations, block maps)."""
     dim = X1.shape[1]
     # Start: each target node paired with the nearest source node once turned by ``rotation``.
     _, i0 = cKDTree(X1).query(X2 @ rotation)
@@ -164,7 +165,7 @@ def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
         previous = key
         rotation = fit_similarity(X1[rows], X2[cols]).rotation
         maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
-    return Z, rows, cols, rotation, iteration
+    return Z, rows, cols, rotation, iteration, maps
 
 
 def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
@@ -192,8 +193,8 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     runs = blocks(l1, l2)
     best = None
     for number, start in enumerate(start_rotations(X1.shape[1])):
-        Z, rows, cols, rotation, iteration = _alternate(X1, X2, F1, F2, runs, start, rule,
-                                                        max_affinity, MAX_ITERATIONS)
+        Z, rows, cols, rotation, iteration, _ = alternate(X1, X2, F1, F2, runs, start, rule,
+                                                           max_affinity, MAX_ITERATIONS)
         score = float(np.mean(np.min(Z, axis=1)))
         if best is None or score < best[0]:
             best = (score, Z, rows, cols, iteration)

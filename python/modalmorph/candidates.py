@@ -54,8 +54,6 @@ DENSE_AFFINITY_LIMIT = SEED_NODES * SEED_NODES
 PROPOSALS = 64
 #: Alternations on the full node sets after the seed.
 REFINE_ITERATIONS = 3
-#: Rows of a blockwise distance evaluation (bounds the scratch memory to ROWS x n x 8 bytes).
-ROWS = 1024
 
 
 def _merge(n1: int, n2: int, p: int, d12, j12, d21, i21):

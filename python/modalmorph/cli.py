@@ -58,7 +58,7 @@ class ProgressBar:
     """A one-line text progress bar on stderr (silent when ``quiet``)."""
 
     def __init__(self, quiet: bool = False, width: int = 30) -> None:
-        self.quiet, self.width, self.last = quiet, width, ""
+        self.quiet, self.width = quiet, width
 
     def __call__(self, fraction: float, message: str) -> None:
         if self.quiet:

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModalMorphError
-from .geometry import nearest_distances
+from .geometry import nearest_distances, point_tree
 from .pipeline import match, morph
 from .report import morph_report, write_json
 from .vtkio import (add_field_value, add_point_array, polydata_like, read_polydata, shape_from_polydata,
@@ -41,13 +41,14 @@ def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
     """One polydata per frame: source connectivity, Displacement, DistanceToTarget, metrics."""
     frames = []
     start = result.frames[0]
+    tree = point_tree(target_points)
     for i, pts in enumerate(result.frames):
         pd = polydata_like(src_pd, pts)
         disp = pts - start
         if disp.shape[1] == 2:
             disp = np.hstack([disp, np.zeros((disp.shape[0], 1))])
         add_point_array(pd, "Displacement", disp)
-        add_point_array(pd, "DistanceToTarget", nearest_distances(pts, target_points))
+        add_point_array(pd, "DistanceToTarget", nearest_distances(pts, target_points, tree))
         add_field_value(pd, "TimeValue", result.times[i])
         add_field_value(pd, "MeanDistanceToTarget", result.metrics["mean_distance"][i])
         add_field_value(pd, "HausdorffToTarget", result.metrics["hausdorff"][i])

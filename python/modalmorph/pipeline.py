@@ -44,7 +44,6 @@ class _Models:
     source: Shape
     target: Shape
     frame1: Frame
-    frame2: Frame
     X1: np.ndarray
     X2: np.ndarray
     modes1: Modes
@@ -137,7 +136,7 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     _tick(progress, 0.35, "target modes")
     modes2 = _modes(T, X2, opts, sigma, plan)
     timings["modes"] = time.perf_counter() - t0
-    return _Models(S, T, f1, f2, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2)
+    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -267,9 +266,10 @@ def _carry_vertices(models: _Models, r: int, x: np.ndarray, d: np.ndarray) -> tu
     and interpolated by the element, u(X) = g(X)^T c, in the source's unit."""
     full = models.frame1.apply(models.source.points)
     coeffs = models.modes1.coefficients[:, :r]
-    U = interpolate(full, models.X1, models.sigma, coeffs @ x.T)          # (n, dim, F)
-    frames = models.frame1.undo(full[None] + np.transpose(U, (2, 0, 1)))
-    targets = models.frame1.undo(full + interpolate(full, models.X1, models.sigma, coeffs @ d))
+    # One interpolation for every frame and the target: the vertex-by-node Gaussians once.
+    U = interpolate(full, models.X1, models.sigma, coeffs @ np.column_stack([x.T, d]))  # (n, dim, F+1)
+    frames = models.frame1.undo(full[None] + np.transpose(U[:, :, :-1], (2, 0, 1)))
+    targets = models.frame1.undo(full + U[:, :, -1])
     return frames, targets
 
 

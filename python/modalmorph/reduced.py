@@ -75,7 +75,3 @@ def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
     out = out.reshape(-1, dim, f)
     return out[:, :, 0] if single else out
 
-
-def interpolation_bytes(n: int, m: int, dim: int, frames: int) -> int:
-    """Peak scratch bytes of :func:`interpolate` for n points, m nodes and ``frames`` fields."""
-    return 8 * (min(n, CHUNK_ROWS) * m + n * dim * frames)

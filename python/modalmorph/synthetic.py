@@ -30,10 +30,6 @@ class SyntheticPair:
     target_param: np.ndarray
     tolerance: float
 
-    def true_partner(self) -> np.ndarray:
-        """For every source node, the target node whose parameter is nearest to its own."""
-        return np.argmin(self._param_distance(), axis=1)
-
     def _param_distance(self) -> np.ndarray:
         a, b = self.source_param, self.target_param
         if a.ndim == 1:
@@ -126,7 +122,7 @@ def correspondence_angles(pair: SyntheticPair, target_index: np.ndarray) -> np.n
     """Error of every source node's correspondence on a 3D pair, radians (NaN when unmatched).
 
     The angle between the node's direction on the underlying sphere and its partner's; O(n), so
-    it also serves pairs too large for :meth:`SyntheticPair.true_partner`.
+    it also serves pairs too large for the pairwise parameter distances of :class:`SyntheticPair`.
     """
     ti = np.asarray(target_index)
     out = np.full(ti.shape, np.nan)

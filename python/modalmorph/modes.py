@@ -1,7 +1,7 @@
 """Vibration modes: the generalized symmetric eigenproblem K Phi = M Phi Omega, M-orthonormal."""
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
@@ -206,7 +206,15 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
 
 def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",
                 count: int | None = None) -> Modes:
-    """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``.
+    """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``
+    (:func:`modalmorph.axial.bar_matrices`, then :func:`truss_modes`)."""
+    K, M = bar_matrices(points, edges, material, mass)
+    modes = truss_modes(points, K, M, count)
+    return replace(modes, info=dict(modes.info, bars=int(len(edges))))
+
+
+def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
+    """The lowest ``count`` modes (all when None) of sparse stiffness K and mass M on ``points``.
 
     Dense ``eigh`` for small models; for large ones asking for a small share of the modes, sparse
     shift-invert Lanczos (``eigsh`` about a small negative shift, so K - shift M is positive
@@ -222,7 +230,6 @@ def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass:
     problem solved by shift-invert Lanczos.  Ritz eigenvalues are upper bounds of the truss's.
     """
     n, dim = points.shape
-    K, M = bar_matrices(points, edges, material, mass)
     N = n * dim
     count = N if count is None else int(min(max(count, 1), N))
     if N <= DENSE_DOF_LIMIT or count > N // 4:
@@ -237,5 +244,54 @@ def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass:
         values, Y = _shift_invert((Kr + Kr.T) / 2.0, (Mr + Mr.T) / 2.0, min(count, P.shape[1] // 4))
         vecs = P @ Y
         solver = f"Rayleigh-Ritz on a {P.shape[1]}-function partition-of-unity basis, shift-invert eigsh"
-    vectors = vecs.reshape(n, dim, -1)
-    return _finish(points, values, vectors, dict(solver=solver, bars=int(len(edges)), dof=N))
+    return _finish(points, values, vecs.reshape(n, dim, -1), dict(solver=solver, dof=N))
+
+
+#: Share of the target's mass-norm left outside the retained modes below which no residual
+#: vector is added (see :func:`with_residual`).
+RESIDUAL_RTOL = 1e-10
+
+
+def with_residual(modes: Modes, points: np.ndarray, K, M, D: np.ndarray) -> tuple[Modes, float]:
+    """The modes plus the load-dependent Ritz vector of the target displacement D, re-diagonalised.
+
+    A few dozen low modes of a large truss cannot represent a whole-shape target displacement:
+    shells are stiff in membrane fields such as a uniform change of size, so those fields sit far
+    up the spectrum, and a morph superposing only the low modes stops short of the target (on
+    100,000-vertex surfaces it ended further from the target than it started).  Following the
+    load-dependent Ritz vectors of structural dynamics (Wilson, Yuan and Dickens, 1982), the part
+    of D that the modes miss, M-orthogonalised against them, joins the basis; K and M are
+    projected onto it (Rayleigh-Ritz, r + 1 functions) and the small problem solved again, so
+    the result is M-orthonormal and K-orthogonal and spans D exactly.
+
+    Parameters
+    ----------
+    modes : Modes
+        Retained modes of K and M (M-orthonormal).
+    points : (n, dim) array
+        The model's nodes (normalised coordinates).
+    K, M : sparse (n dim, n dim) matrices
+        The truss's stiffness and mass.
+    D : (n dim,) array
+        Target displacement, node-major, normalised units.
+
+    Returns
+    -------
+    (Modes, float)
+        The augmented modes (or ``modes`` unchanged when they already span D) and the share of
+        D's mass-norm the original modes missed.
+    """
+    n, dim = points.shape
+    phi = modes.matrix()
+    total = float(D @ (M @ D))
+    residual = D - phi @ (phi.T @ (M @ D))
+    residual -= phi @ (phi.T @ (M @ residual))             # second Gram-Schmidt pass
+    missed = float(residual @ (M @ residual))
+    share = missed / total if total > 0 else 0.0
+    if share <= RESIDUAL_RTOL:
+        return modes, share
+    B = np.column_stack([phi, residual / np.sqrt(missed)])
+    Kb, Mb = B.T @ (K @ B), B.T @ (M @ B)
+    values, Y = eigh((Kb + Kb.T) / 2.0, (Mb + Mb.T) / 2.0)
+    info = dict(modes.info, residual_vector=True, residual_share=share)
+    return _finish(points, values, (B @ Y).reshape(n, dim, -1), info), share

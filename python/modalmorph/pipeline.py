@@ -5,20 +5,20 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .axial import bar_edges
+from .axial import bar_edges, bar_matrices
 from .candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics import integrate
 from .errors import ModalMorphError
 from .geometry import (Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
                        symmetric_distances)
 from .matching import ModalMatch, modal_match
-from .modes import Modes, axial_modes, gaussian_modes
+from .modes import Modes, gaussian_modes, truss_modes, with_residual
 from .options import Options, make_options
 from .reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
@@ -38,7 +38,8 @@ class _Models:
     """Both shapes, their normalising frames, and their modes.
 
     X1, X2 are the model nodes in normalised coordinates: every vertex, or on the reduced
-    Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.
+    Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``truss1`` is the
+    source's sparse (K, M) on the reduced bar path.
     """
 
     source: Shape
@@ -52,6 +53,7 @@ class _Models:
     plan: Plan
     nodes1: Optional[np.ndarray] = None
     nodes2: Optional[np.ndarray] = None
+    truss1: Optional[tuple] = None
 
     def source_nodes(self) -> np.ndarray:
         """Source vertex index of every model node."""
@@ -91,15 +93,21 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
     return _in_dim(source, d1, "source"), _in_dim(target, d1, "target")
 
 
-def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float], plan: Plan) -> Modes:
+def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
+           plan: Plan) -> tuple[Modes, Optional[tuple]]:
+    """The model's modes, and its sparse (K, M) when the bar path keeps only a few modes (the
+    morph then adds the target's residual vector, see :func:`modalmorph.modes.with_residual`)."""
     material = opts.material_value
     if opts.element == "sclaroff":
         check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
-        return gaussian_modes(X, sigma, material)
+        return gaussian_modes(X, sigma, material), None
     if plan.modes is None:
         check_dense((X.shape[0],), X.shape[1], "axial")
-    return axial_modes(X, bar_edges(Shape(X, shape.lines, shape.polys)), material, opts.mass,
-                       count=plan.modes)
+    edges = bar_edges(Shape(X, shape.lines, shape.polys))
+    K, M = bar_matrices(X, edges, material, opts.mass)
+    modes = truss_modes(X, K, M, count=plan.modes)
+    modes = replace(modes, info=dict(modes.info, bars=int(len(edges))))
+    return modes, (None if plan.modes is None else (K, M))
 
 
 def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
@@ -132,11 +140,11 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     timings["model"] = time.perf_counter() - t0
     _tick(progress, 0.05, "source modes")
     t0 = time.perf_counter()
-    modes1 = _modes(S, X1, opts, sigma, plan)
+    modes1, truss1 = _modes(S, X1, opts, sigma, plan)
     _tick(progress, 0.35, "target modes")
-    modes2 = _modes(T, X2, opts, sigma, plan)
+    modes2, _ = _modes(T, X2, opts, sigma, plan)
     timings["modes"] = time.perf_counter() - t0
-    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2)
+    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2, truss1)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -222,14 +230,16 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     Sn, Tn = S.points[models.source_nodes()], T.points[models.target_nodes()]
     radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
     targets, _ = node_targets(Sn, Tn, mm.target_index, radius)
-    modes = models.modes1
+    D = (f1.apply(targets) - models.X1).ravel()
+    modes, residual_share = models.modes1, None
+    if models.truss1 is not None:
+        modes, residual_share = with_residual(modes, models.X1, *models.truss1, D)
     r = modes.count if models.plan.modes is not None else max(1, int(math.ceil(opts.modes_fraction * modes.count)))
     elastic = modes.elastic[modes.elastic < r]
     if elastic.size == 0:
         raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")
     lam = np.maximum(modes.values[:r], 0.0) / modes.values[elastic[0]]
     phi = modes.matrix(r)
-    D = (f1.apply(targets) - models.X1).ravel()
     d = np.linalg.lstsq(phi, D, rcond=None)[0]
     diag_n = bbox_diagonal(T.points) / f1.scale
     limit = opts.tol * diag_n
@@ -253,7 +263,7 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     metrics.update(matched=result.n_matched, converged=traj.converged)
     params = opts.to_dict()
     params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
-                  nodes_used=models.plan.nodes,
+                  nodes_used=models.plan.nodes, residual_share=residual_share,
                   sigma=result.info["sigma"], time_unit="1/omega_1 (fundamental elastic mode)")
     _tick(progress, 1.0, "done")
     return Morph(frames=frames, times=traj.times, match=result, targets=targets, metrics=metrics,

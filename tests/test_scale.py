@@ -229,3 +229,21 @@ def test_reduced_bar_morph_reaches_the_target(make):
     dist = r.metrics["mean_distance"]
     assert dist[-1] < 0.1 * dist[0] and dist[-1] < 0.005
     assert np.all(np.isfinite(r.frames))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_blockwise_projection_equals_the_full_triple_product(dim):
+    """project(W, A) = P^T A P with P = W kron I (pu_basis), for a truss's K and M and for a
+    symmetric matrix whose diagonal component blocks differ."""
+    import scipy.sparse as sp
+    from modalmorph.modes import project, pu_basis, pu_weights
+    rng = np.random.default_rng(dim)
+    X = rng.normal(size=(400, dim))
+    W, P = pu_weights(X, nodes=30), pu_basis(X, nodes=30)
+    A = sp.random(400 * dim, 400 * dim, density=0.02, random_state=dim)
+    A = (A + A.T + sp.diags(rng.uniform(1, 2, 400 * dim))).tocsr()
+    same = sp.kron(sp.random(400, 400, density=0.02, random_state=1) + sp.eye(400), sp.eye(dim))
+    for matrix in (A, (same + same.T).tocsr()):
+        ref = (P.T @ matrix @ P).toarray()
+        np.testing.assert_allclose(project(W, matrix, dim).toarray(), (ref + ref.T) / 2,
+                                   atol=1e-12 * np.abs(ref).max())

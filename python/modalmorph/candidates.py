@@ -45,6 +45,11 @@ CANDIDATES = 8
 #: at most this many nodes per shape are matched exactly.
 SEED_NODES = 1000
 
+#: Seeds per shape on which the start rotations are screened before the alternation on all
+#: :data:`SEED_NODES` seeds: the 7 starts x up to 12 assignments of 1,000 x 1,000 took 21 of the
+#: 33 s of matching at 100,000 vertices.
+SCREEN_NODES = 300
+
 #: Largest n1 x n2 for which the pipeline runs the dense matcher.  Beyond it the dense matcher's
 #: repeated full assignments dominate (2,000 x 1,800 bar nodes: 110 s of matching, against 21 s
 #: for the seeded candidates on 10,000 x 9,000), so the seeded matcher takes over.
@@ -141,13 +146,14 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
     seeded = max(n1, n2) > SEED_NODES
     s1 = farthest_point_sample(X1, SEED_NODES) if seeded else np.arange(n1)
     s2 = farthest_point_sample(X2, SEED_NODES) if seeded else np.arange(n2)
-    best = None
-    for number, start in enumerate(start_rotations(X1.shape[1])):
-        run = _alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule, max_affinity)
-        if best is None or run[0] < best[0]:
-            best = run
-        if number == 0 and rotation_angle(run[7]) < TRUST_ANGLE:
-            break
+    if seeded:
+        # Start screening on the first SCREEN_NODES seeds (a farthest-point sample itself), then one
+        # alternation on all seeds from the winning rotation.
+        t1, t2 = s1[:SCREEN_NODES], s2[:SCREEN_NODES]
+        start = _best_start(X1[t1], X2[t2], F1[t1], F2[t2], runs, rule, max_affinity)[7]
+        best = _alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule, max_affinity)
+    else:
+        best = _best_start(X1, X2, F1, F2, runs, rule, max_affinity)
     _, rows, cols, z, row_min, iteration, applied, rotation, maps = best
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
                 matcher="dense affinity (no more nodes than the seeds)")
@@ -176,6 +182,20 @@ def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
     row_min = np.full(n1, np.inf)
     np.minimum.at(row_min, cr, cz)
     return r[keep], c[keep], z[keep], row_min, applied
+
+
+def _best_start(X1, X2, F1, F2, runs, rule, max_affinity):
+    """The alternation from every start rotation, as in :func:`modalmorph.matching.modal_match`
+    (the shapes' own orientation trusted when its run ends turned less than TRUST_ANGLE); the
+    best run (see :func:`_alternate`)."""
+    best = None
+    for number, start in enumerate(start_rotations(X1.shape[1])):
+        run = _alternate(X1, X2, F1, F2, runs, start, rule, max_affinity)
+        if best is None or run[0] < best[0]:
+            best = run
+        if number == 0 and rotation_angle(run[7]) < TRUST_ANGLE:
+            break
+    return best
 
 
 def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity):

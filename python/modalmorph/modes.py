@@ -6,7 +6,7 @@ from typing import Optional
 
 import numpy as np
 from scipy.linalg import eigh
-from scipy.sparse import coo_matrix, csc_matrix
+from scipy.sparse import coo_matrix, csc_matrix, csr_matrix, identity, kron
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
@@ -156,14 +156,14 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
                    coefficients=coeffs)
 
 
-def pu_basis(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_RADIUS) -> csc_matrix:
-    """A smooth displacement basis (n dim, (dim + 1) dim m) for Rayleigh-Ritz, node-major rows.
+def pu_weights(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_RADIUS) -> csr_matrix:
+    """Scalar smooth basis functions (n, (dim + 1) m) for Rayleigh-Ritz: column (dim + 1) c + f.
 
     m farthest-point nodes c carry Wendland weights w_c(X) = phi(|X - c| / r), phi(s) =
-    (1 - s)^4 (4 s + 1), normalised to a partition of unity, each times 1 and (X - c) / h per
-    component (h the nodes' median spacing, r = radius h).  Every affine field, so every rigid
-    motion, is in the span; without the linear terms the bending of a curved truss locks (Ritz
-    eigenvalues 8 to 54 % high with 800 nodes at 10,000 vertices).
+    (1 - s)^4 (4 s + 1), normalised to a partition of unity, each times 1 (f = 0) and the offset
+    (X - c)_f / h (f = 1..dim; h the nodes' median spacing, r = radius h).  Every affine field is
+    in the span; without the linear terms the bending of a curved truss locks (Ritz eigenvalues 8
+    to 54 % high with 800 nodes at 10,000 vertices).
     """
     n, dim = points.shape
     centres = points[farthest_point_sample(points, nodes)]
@@ -177,15 +177,52 @@ def pu_basis(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_R
     if np.any(total <= 0):
         raise ModalMorphError("the Ritz basis leaves vertices uncovered; the points are too uneven")
     w = w / total[D.row]
+    vals = [w] + [w * (points[D.row, f] - centres[D.col, f]) / h for f in range(dim)]
+    cols = [D.col * (dim + 1) + f for f in range(dim + 1)]
+    return coo_matrix((np.concatenate(vals), (np.tile(D.row, dim + 1), np.concatenate(cols))),
+                      shape=(n, m * (dim + 1))).tocsr()
+
+
+def pu_basis(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_RADIUS) -> csr_matrix:
+    """The vector basis (n dim, (dim + 1) dim m) of :func:`pu_weights`, each scalar function per
+    component: W kron I_dim, node-major rows, columns ((dim + 1) c + f) dim + a."""
+    return kron(pu_weights(points, nodes, radius), identity(points.shape[1]), format="csr")
+
+
+def project(W: csr_matrix, A, dim: int) -> csc_matrix:
+    """(W kron I_dim)^T A (W kron I_dim), symmetrised, for a symmetric A with node-major dof.
+
+    Computed per component block, W^T A[a::dim, b::dim] W (the blocks below the diagonal by
+    symmetry, equal diagonal blocks once): the full product repeats every scalar product dim
+    times, and this takes about half its time on 100,000-vertex trusses.
+    """
+    A = A.tocsr()
+    Wt = W.T.tocsr()
+    first = A[0::dim, 0::dim]
+    diagonal = None                                     # W^T A[0::dim, 0::dim] W, once computed
     rows, cols, vals = [], [], []
-    for f in range(dim + 1):
-        g = w if f == 0 else w * (points[D.row, f - 1] - centres[D.col, f - 1]) / h
-        for a in range(dim):
-            rows.append(D.row * dim + a)
-            cols.append((D.col * (dim + 1) + f) * dim + a)
-            vals.append(g)
-    return coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                      shape=(n * dim, m * (dim + 1) * dim)).tocsc()
+    for a in range(dim):
+        for b in range(a, dim):
+            block = A[a::dim, b::dim]
+            if block.nnz == 0:
+                continue
+            if a == b and diagonal is not None and (block != first).nnz == 0:
+                product = diagonal
+            else:
+                product = (Wt @ (block @ W)).tocoo()
+                if a == b == 0:
+                    diagonal = product
+            rows.append(product.row * dim + a)
+            cols.append(product.col * dim + b)
+            vals.append(product.data)
+            if a != b:
+                rows.append(product.col * dim + b)
+                cols.append(product.row * dim + a)
+                vals.append(product.data)
+    size = W.shape[1] * dim
+    R = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(size, size)).tocsc()
+    return (R + R.T) / 2.0
 
 
 def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -226,7 +263,7 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
     Beyond :data:`RITZ_NODE_LIMIT` nodes the factorisation's fill and the Lanczos solves grow
     past a minute per shape (30 s at 10,000 vertices; pyamg-preconditioned LOBPCG did not
     converge in 40 iterations there), so the modes are Rayleigh-Ritz approximations of the full
-    truss: K and M projected onto :func:`pu_basis` (every vertex stays a node), the small sparse
+    truss: K and M projected onto :func:`pu_basis` (:func:`project`) (every vertex stays a node), the small sparse
     problem solved by shift-invert Lanczos.  Ritz eigenvalues are upper bounds of the truss's.
     """
     n, dim = points.shape
@@ -239,11 +276,13 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
         values, vecs = _shift_invert(K, M, count)
         solver = "sparse shift-invert eigsh (SuperLU, MMD on A^T + A)"
     else:
-        P = pu_basis(points)
-        Kr, Mr = (P.T @ (K @ P)).tocsc(), (P.T @ (M @ P)).tocsc()
-        values, Y = _shift_invert((Kr + Kr.T) / 2.0, (Mr + Mr.T) / 2.0, min(count, P.shape[1] // 4))
-        vecs = P @ Y
-        solver = f"Rayleigh-Ritz on a {P.shape[1]}-function partition-of-unity basis, shift-invert eigsh"
+        W = pu_weights(points)
+        size = W.shape[1] * dim
+        values, Y = _shift_invert(project(W, K, dim), project(W, M, dim), min(count, size // 4))
+        vectors = np.stack([W @ Y[a::dim] for a in range(dim)], axis=1)
+        return _finish(points, values, vectors, dict(
+            solver=f"Rayleigh-Ritz on a {size}-function partition-of-unity basis, shift-invert eigsh",
+            dof=N))
     return _finish(points, values, vecs.reshape(n, dim, -1), dict(solver=solver, dof=N))
 
 

@@ -13,19 +13,17 @@ result is that of :func:`modal_match`.
 Large problems are matched coarse to fine.  Profiling the former version at 10,000 / 9,000
 vertices showed why: a cKDTree in the 3 x 32 = 96-dimensional feature space answers one query in
 about 0.7 ms (20 s per candidate search, 7 starts x up to 12 iterations), and exact search costs
-n1 n2 x 96 flops per iteration, 1e12 at 100,000 vertices.  So the alternation with all its starts
-runs on :data:`SEED_NODES` farthest-point samples of each shape (exact candidates); the full node
+n1 n2 x 96 flops per iteration, 1e12 at 100,000 vertices.  So the start rotations are screened
+on the first :data:`SCREEN_NODES` of :data:`SEED_NODES` farthest-point samples of each shape, the
+winner's alternation runs on all the seeds (exact candidates, dense assignment), and the full node
 sets are then matched in :data:`REFINE_ITERATIONS` alternations whose candidates are proposed
 around the seed correspondences: a node's proposals are the :data:`PROPOSALS` nodes of the other
 shape nearest (in space) to the partner of its nearest anchor (a matched seed node), and its
 ``k`` candidates the proposals nearest in feature space.  Time and memory are
 O((n1 + n2) PROPOSALS p) per iteration, not O(n1 n2).
 
-The global rule is a minimum-weight full bipartite matching on the candidate graph (LAPJVsp,
-:func:`scipy.sparse.csgraph.min_weight_full_bipartite_matching`).  When the candidates admit no
-matching of every node of the smaller side, the largest matching they admit is taken (see
-:func:`sparse_assign`; the former fallback to mutual best kept 49 of 9,000 pairs at 10,000
-vertices).
+The global rule on the full sets is a greedy one-to-one matching on the candidate graph, cheapest
+pair first (see :func:`sparse_assign`, which says why not LAPJVsp).
 """
 from __future__ import annotations
 

@@ -1,13 +1,14 @@
 """Bar (axial) elements: zero-energy modes, symmetry, definiteness, sparse vs dense solver."""
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
+from scipy.sparse import coo_matrix
+from scipy.spatial import ConvexHull, Delaunay
 
 from modalmorph import modes as modes_mod
 from modalmorph.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
 from modalmorph.materials import Material
 from modalmorph.modes import axial_modes
-from modalmorph.shape import Shape
+from modalmorph.shape import Shape, unique_edges
 
 MAT = Material(E=5.0, nu=0.3, rho=2.0)
 
@@ -83,3 +84,124 @@ def test_sparse_shift_invert_matches_dense(monkeypatch, surface_pair):
     phi = sparse.matrix()
     np.testing.assert_allclose(phi.T @ (M @ phi), np.eye(20), atol=1e-8)
     assert sparse.rigid.sum() == 6
+
+
+def _coo_bar_matrices(points, edges, mass):
+    """Reference assembly: every bar's blocks as COO entries, summed by ``tocsr``."""
+    n, dim = points.shape
+    edges = np.asarray(edges, dtype=np.int64)
+    vec = points[edges[:, 1]] - points[edges[:, 0]]
+    length = np.linalg.norm(vec, axis=1)
+    e = vec / length[:, None]
+    ke = (MAT.E / length)[:, None, None] * np.einsum("ma,mb->mab", e, e)
+    rows, cols, vals = [], [], []
+    for p, q, sign in ((0, 0, 1.0), (1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0)):
+        r = edges[:, p][:, None, None] * dim + np.arange(dim)[None, :, None]
+        c = edges[:, q][:, None, None] * dim + np.arange(dim)[None, None, :]
+        rows.append(np.broadcast_to(r, ke.shape).ravel())
+        cols.append(np.broadcast_to(c, ke.shape).ravel())
+        vals.append(sign * ke.ravel())
+    K = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(n * dim, n * dim)).tocsr()
+    if mass == "lumped":
+        return K, None
+    bar_mass = MAT.rho * length
+    rows, cols, vals = [], [], []
+    for p, q, w in ((0, 0, 2.0), (1, 1, 2.0), (0, 1, 1.0), (1, 0, 1.0)):
+        for a in range(dim):
+            rows.append(edges[:, p] * dim + a)
+            cols.append(edges[:, q] * dim + a)
+            vals.append(w * bar_mass / 6.0)
+    M = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                   shape=(n * dim, n * dim)).tocsr()
+    return K, M
+
+
+def _identical_csr(A, B):
+    return (A.shape == B.shape and A.indptr.dtype == B.indptr.dtype
+            and A.indices.dtype == B.indices.dtype and np.array_equal(A.indptr, B.indptr)
+            and np.array_equal(A.indices, B.indices)
+            and np.array_equal(A.data.view(np.int64), B.data.view(np.int64)))
+
+
+@pytest.mark.parametrize("case", ["surface", "contour", "repeated"])
+@pytest.mark.parametrize("mass", ["lumped", "consistent"])
+def test_row_assembly_equals_coo_assembly_bit_for_bit(contour_pair, surface_pair, case, mass):
+    if case == "contour":
+        X, edges = contour_pair.source.points, bar_edges(contour_pair.source)
+    else:
+        X, edges = surface_pair.source.points, bar_edges(surface_pair.source)
+    if case == "repeated":                  # repeated and reversed bars, shuffled
+        edges = np.concatenate([edges, edges[::5, ::-1], edges[::7]])
+        edges = edges[np.random.default_rng(0).permutation(len(edges))]
+    K, M = bar_matrices(X, edges, MAT, mass)
+    K_ref, M_ref = _coo_bar_matrices(X, edges, mass)
+    assert _identical_csr(K, K_ref)
+    if M_ref is not None:
+        assert _identical_csr(M, M_ref)
+
+
+def _mixed_polygons():
+    """A bumpy grid of quads with every third cell split into two triangles, plus a polyline."""
+    g = 12
+    i, j = np.meshgrid(np.arange(g), np.arange(g), indexing="ij")
+    X = np.column_stack([i.ravel(), j.ravel(), np.sin(i.ravel() / 3.0) * np.cos(j.ravel() / 4.0)])
+    polys = []
+    for a in range(g - 1):
+        for b in range(g - 1):
+            q = [a * g + b, (a + 1) * g + b, (a + 1) * g + b + 1, a * g + b + 1]
+            polys += [np.array(q)] if (a + b) % 3 else [np.array(q[:3]), np.array([q[0], q[2], q[3]])]
+    return Shape(X.astype(float), lines=(np.array([0, 13, 26, 27, 0]),), polys=tuple(polys))
+
+
+def _row_unique(pairs):
+    return np.unique(np.sort(pairs, axis=1), axis=0)
+
+
+def _lexsort_hinges(tris):
+    """Reference hinge bars: edges matched by a lexsort of sorted rows, np.unique on rows."""
+    t = np.asarray(tris, dtype=np.int64)
+    key = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    apex = np.concatenate([t[:, 2], t[:, 0], t[:, 1]])
+    order = np.lexsort((key[:, 1], key[:, 0]))
+    key, apex = key[order], apex[order]
+    same = np.all(key[1:] == key[:-1], axis=1)
+    pairs = np.column_stack([apex[:-1][same], apex[1:][same]])
+    return _row_unique(pairs[pairs[:, 0] != pairs[:, 1]])
+
+
+def _same(a, b):
+    return a.dtype == b.dtype and a.shape == b.shape and np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("which", ["closed", "open", "mixed"])
+def test_edges_equal_the_row_unique_reference(surface_pair, which):
+    if which == "closed":
+        S = surface_pair.source
+    elif which == "open":
+        X, tris = _open_cup(surface_pair.source)
+        S = Shape(X, polys=tuple(tris))
+    else:
+        S = _mixed_polygons()
+    rings = [np.column_stack([p, np.roll(p, -1)]) for p in S.polys]
+    rings += [np.column_stack([line[:-1], line[1:]]) for line in S.lines]
+    pairs = np.concatenate(rings).astype(np.int64)
+    assert _same(S.edges(), _row_unique(pairs[pairs[:, 0] != pairs[:, 1]]))
+    assert _same(hinge_edges(S.triangles()), _lexsort_hinges(S.triangles()))
+    edges = np.concatenate([S.edges(), _lexsort_hinges(S.triangles())])
+    assert _same(bar_edges(S), _row_unique(edges))
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_delaunay_edges_equal_the_row_unique_reference(dim):
+    X = np.random.default_rng(dim).normal(size=(400, dim))
+    simplices = Delaunay(X).simplices
+    pairs = np.concatenate([simplices[:, [a, b]] for a in range(dim + 1) for b in range(a + 1, dim + 1)])
+    assert _same(delaunay_edges(X), _row_unique(pairs))
+    assert delaunay_edges(X).dtype == simplices.dtype
+
+
+def test_unique_edges_handles_negative_indices_and_no_pairs():
+    pairs = np.random.default_rng(0).integers(-4, 9, size=(300, 2)).astype(np.int32)
+    assert _same(unique_edges(pairs), _row_unique(pairs))
+    assert _same(unique_edges(pairs[:0]), _row_unique(pairs[:0]))

@@ -5,7 +5,7 @@ import pytest
 import modalmorph as mm
 from modalmorph import pipeline
 from modalmorph.errors import ModalMorphError
-from modalmorph.shape import Shape
+from modalmorph.shape import Shape, as_shape
 
 GOOD = np.column_stack([np.cos(np.linspace(0, 6, 20)), np.sin(np.linspace(0, 6, 20)) * 0.7])
 
@@ -62,3 +62,46 @@ def test_merge_duplicates_repairs_duplicated_points():
     pts, index = mm.merge_duplicates(np.vstack([GOOD, GOOD[:2]]))
     assert len(pts) == len(GOOD) and index[-2:].tolist() == [0, 1]
     mm.match(pts, GOOD)
+
+
+def _cells_one_by_one(cells, n, what="polys", name="s"):
+    """Reference cell validation: one cell at a time, in order."""
+    out = []
+    for c in (list(cells) if isinstance(cells, np.ndarray) and cells.ndim == 2 else cells):
+        c = np.asarray(c)
+        if c.size == 0:
+            continue
+        if not np.issubdtype(c.dtype, np.integer):
+            raise ModalMorphError(f"{name}: {what} must hold integer point indices")
+        if c.min() < 0 or c.max() >= n:
+            raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(c.max())}, "
+                                  f"but the shape has {n} points")
+        out.append(c.astype(np.int64))
+    return tuple(out)
+
+
+_TRIS = np.random.default_rng(3).integers(0, 20, size=(40, 3))
+_MIXED = [np.arange(k % 4 + 1) + k % 7 for k in range(30)]
+
+
+@pytest.mark.parametrize("cells", [
+    _TRIS, _TRIS.astype(np.uint16), tuple(_TRIS), [t.tolist() for t in _TRIS], _MIXED,
+    [_TRIS[0].astype(np.int32), [], _TRIS[1].astype(np.uint64), np.array([], dtype=float)],
+    np.zeros((0, 3), dtype=int), np.zeros((4, 0)), [],
+    _TRIS.astype(float), _TRIS > 3, [_TRIS[0], np.array([0.5, 1.0]), np.array([1, 20])],
+    np.vstack([_TRIS, [[1, 2, 20]], [[-1, 2, 3]]]), [_TRIS[0], np.array([1, 20]), np.array([0.5])],
+    [np.array([0, -3, 2]), np.array([1, 99])],
+], ids=["2d", "2d-uint16", "tuple", "lists", "mixed-sizes", "mixed-dtypes-empties", "no-rows",
+        "no-columns", "none", "2d-float", "2d-bool", "float-then-range", "2d-range",
+        "range-then-float", "negative"])
+def test_cells_checked_at_once_as_one_by_one(cells):
+    try:
+        expected = _cells_one_by_one(cells, 20)
+    except ModalMorphError as exc:
+        with pytest.raises(ModalMorphError) as got:
+            as_shape(np.random.default_rng(0).normal(size=(20, 3)), name="s", polys=cells)
+        assert str(got.value) == str(exc)
+        return
+    got = as_shape(np.random.default_rng(0).normal(size=(20, 3)), name="s", polys=cells).polys
+    assert len(got) == len(expected)
+    assert all(g.dtype == np.int64 and np.array_equal(g, e) for g, e in zip(got, expected))

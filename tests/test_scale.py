@@ -38,6 +38,28 @@ def test_farthest_point_sample_is_spread_and_unique():
     assert d.min() > 2 * dr.min()
 
 
+def _farthest_point_sample_full(pts, m):
+    """Reference: every point's distance to the sample updated at every pick, O(n m)."""
+    picked = [int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))]
+    d2 = np.sum((pts - pts[picked[0]]) ** 2, axis=1)
+    for _ in range(1, m):
+        picked.append(int(np.argmax(d2)))
+        np.minimum(d2, np.sum((pts - pts[picked[-1]]) ** 2, axis=1), out=d2)
+    return np.array(picked)
+
+
+@pytest.mark.parametrize("cloud, m", [("normal-3d", 300), ("uniform-2d", 500), ("grid-2d", 400),
+                                      ("surface", 200), ("tiny", 7)])
+def test_farthest_point_sample_equals_the_full_update(cloud, m):
+    rng = np.random.default_rng(4)
+    pts = {"normal-3d": lambda: rng.normal(size=(5000, 3)),
+           "uniform-2d": lambda: rng.random((4000, 2)),
+           "grid-2d": lambda: np.column_stack(np.unravel_index(np.arange(2500), (50, 50))) * 0.1,
+           "surface": lambda: surface_pair(3000, 100, seed=2).source.points,
+           "tiny": lambda: rng.random((7, 3))}[cloud]()
+    assert np.array_equal(farthest_point_sample(pts, m), _farthest_point_sample_full(pts, m))
+
+
 def test_interpolation_reproduces_the_modes_at_the_nodes(pair):
     X = frame_of(pair.source.points).apply(pair.source.points)[farthest_point_sample(pair.source.points, 80)]
     sigma = 3.0 * 0.2

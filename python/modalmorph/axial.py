@@ -2,12 +2,12 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import coo_matrix, csr_matrix, diags
+from scipy.sparse import csr_matrix, diags
 from scipy.spatial import Delaunay
 
 from .errors import ModalMorphError
 from .materials import Material
-from .shape import Shape
+from .shape import Shape, unique_edges
 
 #: Bar cross-section area in normalised units. It scales K and M alike, so it cancels from the
 #: modes and the (time-normalised) dynamics; it is fixed rather than exposed.
@@ -23,7 +23,7 @@ def delaunay_edges(points: np.ndarray) -> np.ndarray:
                               "check for duplicate or degenerate points") from None
     k = simplices.shape[1]
     pairs = np.concatenate([simplices[:, [a, b]] for a in range(k) for b in range(a + 1, k)])
-    return np.unique(np.sort(pairs, axis=1), axis=0)
+    return unique_edges(pairs)
 
 
 def hinge_edges(triangles: np.ndarray) -> np.ndarray:
@@ -35,15 +35,18 @@ def hinge_edges(triangles: np.ndarray) -> np.ndarray:
     if len(triangles) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     t = np.asarray(triangles, dtype=np.int64)
-    edges = np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]])
+    a = np.concatenate([t[:, 0], t[:, 1], t[:, 2]])
+    b = np.concatenate([t[:, 1], t[:, 2], t[:, 0]])
     apex = np.concatenate([t[:, 2], t[:, 0], t[:, 1]])
-    key = np.sort(edges, axis=1)
-    order = np.lexsort((key[:, 1], key[:, 0]))
+    # One int64 key per undirected edge, sorted stably: the order of a lexsort of sorted rows,
+    # several times faster.
+    lo, span = int(t.min()), int(t.max()) - int(t.min()) + 1
+    key = (np.minimum(a, b) - lo) * span + (np.maximum(a, b) - lo)
+    order = np.argsort(key, kind="stable")
     key, apex = key[order], apex[order]
-    same = np.all(key[1:] == key[:-1], axis=1)
+    same = key[1:] == key[:-1]
     pairs = np.column_stack([apex[:-1][same], apex[1:][same]])
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    return np.unique(np.sort(pairs, axis=1), axis=0)
+    return unique_edges(pairs[pairs[:, 0] != pairs[:, 1]])
 
 
 def bar_edges(shape: Shape) -> np.ndarray:
@@ -55,8 +58,7 @@ def bar_edges(shape: Shape) -> np.ndarray:
     """
     if shape.dim == 2 or not shape.polys:
         return delaunay_edges(shape.points)
-    edges = np.concatenate([shape.edges(), hinge_edges(shape.triangles())])
-    return np.unique(np.sort(edges, axis=1), axis=0)
+    return unique_edges(np.concatenate([shape.edges(), hinge_edges(shape.triangles())]))
 
 
 def bar_matrices(points: np.ndarray, edges: np.ndarray, material: Material,
@@ -69,34 +71,83 @@ def bar_matrices(points: np.ndarray, edges: np.ndarray, material: Material,
     """
     n, dim = points.shape
     edges = np.asarray(edges, dtype=np.int64)
+    m = edges.shape[0]
     vec = points[edges[:, 1]] - points[edges[:, 0]]
     length = np.linalg.norm(vec, axis=1)
     if np.any(length <= 0):
         raise ModalMorphError("a bar joins two coincident points; merge duplicate points first")
     e = vec / length[:, None]
     ke = (material.E * BAR_AREA / length)[:, None, None] * np.einsum("ma,mb->mab", e, e)
-    rows, cols, vals = [], [], []
-    for (p, q, sign) in ((0, 0, 1.0), (1, 1, 1.0), (0, 1, -1.0), (1, 0, -1.0)):
-        r = edges[:, p][:, None, None] * dim + np.arange(dim)[None, :, None]
-        c = edges[:, q][:, None, None] * dim + np.arange(dim)[None, None, :]
-        rows.append(np.broadcast_to(r, ke.shape).ravel())
-        cols.append(np.broadcast_to(c, ke.shape).ravel())
-        vals.append(sign * ke.ravel())
-    K = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                   shape=(n * dim, n * dim)).tocsr()
     bar_mass = material.rho * BAR_AREA * length
+    # 32-bit entry indices when K's count of entries (the larger) allows: half the memory traffic.
+    index = np.int32 if max(4 * m * dim * dim, n * dim) <= np.iinfo(np.int32).max else np.int64
+    col, bar, comp, row_len = _row_entries(edges, n, dim, index)
+    # K's entries are 1 x dim blocks: row `comp` of the bar's +-ke, over the column node's dofs.
+    # (np.take gathers rows about twice as fast as fancy indexing.)
+    signed_ke = np.concatenate([ke, -ke]).reshape(2 * m * dim, dim)
+    K = _summed_csr(np.take(signed_ke, bar * np.intp(dim) + comp, axis=0),
+                    col[:, None] + np.arange(dim, dtype=index), row_len * dim, n * dim)
     if mass == "lumped":
         node_mass = np.bincount(edges.ravel(), weights=np.repeat(bar_mass / 2.0, 2), minlength=n)
         M = diags(np.repeat(node_mass, dim)).tocsr()
     else:
-        rows, cols, vals = [], [], []
-        for (p, q, w) in ((0, 0, 2.0), (1, 1, 2.0), (0, 1, 1.0), (1, 0, 1.0)):
-            for a in range(dim):
-                rows.append(edges[:, p] * dim + a)
-                cols.append(edges[:, q] * dim + a)
-                vals.append(w * bar_mass / 6.0)
-        M = coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(n * dim, n * dim)).tocsr()
+        weighted = np.concatenate([2.0 * bar_mass / 6.0, bar_mass / 6.0])
+        M = _summed_csr(weighted[bar], col + comp, row_len, n * dim)
     if np.any(M.diagonal() <= 0):
         raise ModalMorphError("a node belongs to no bar; the truss is disconnected")
     return K, M
+
+
+def _row_entries(edges: np.ndarray, n: int, dim: int,
+                 index: type) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The truss matrices' entries row by row, duplicates (the bars meeting at a node) unsummed.
+
+    Row (node i, component a) holds an entry in i's own dofs for each bar at i, then one in the
+    other end's dofs for each bar again; bars that start at i come before bars that end there,
+    in bar order.  That is the order in which a COO matrix of the bar blocks (i, i), (j, j),
+    (i, j), (j, i) holds them after ``tocsr``'s (stable) bucketing by row, and it has to be kept:
+    scipy sums duplicates in the order its (unstable) sort of each row leaves them, so it fixes
+    the last bits of the sums.  Building the rows directly skips the COO matrix's index arrays
+    (two int64 copies of every entry) and their conversion, most of the assembly time.
+
+    Returns
+    -------
+    col : (s,) int array
+        First dof of the entry's column node (node * dim).
+    bar : (s,) int array
+        The entry's bar, plus m for an entry in the other end's dofs (whose sign flips in K).
+    comp : (s,) int array
+        The row's component a.
+    row_len : (n * dim,) int array
+        Entries per row.
+    """
+    m = edges.shape[0]
+    node = edges.T.ravel()                      # half-edge t: bar t % m seen from end t // m
+    order = np.argsort(node, kind="stable")     # grouped by node; starts, then ends, bar order
+    degree = np.bincount(node, minlength=n)
+    first = np.cumsum(degree) - degree
+    col_node = np.concatenate([node[order], edges[:, ::-1].T.ravel()[order]]).astype(index)
+    bar_of = np.concatenate([order % m, order % m + m]).astype(index)
+    # One segment per (node, component, own / other end): the node's half-edges, as positions
+    # in col_node and bar_of; the segments' ranges are concatenated in one vectorised pass.
+    seg_len = np.repeat(degree, 2 * dim)
+    seg_start = np.repeat(first[:, None] + np.array([[0, 2 * m]]), dim, axis=0).ravel()
+    seg_end = np.cumsum(seg_len)
+    slot = np.arange(seg_end[-1] if n else 0) + np.repeat(seg_start - seg_end + seg_len, seg_len)
+    comp = np.repeat(np.tile(np.arange(dim, dtype=index).repeat(2), n), seg_len)
+    return np.take(col_node, slot) * index(dim), np.take(bar_of, slot), comp, 2 * degree.repeat(dim)
+
+
+def _summed_csr(data: np.ndarray, indices: np.ndarray, row_len: np.ndarray,
+                size: int) -> csr_matrix:
+    """Square CSR matrix of entries listed row by row (``row_len`` per row), duplicates summed.
+
+    Its indices are 32-bit unless the entries or the size need 64, as in scipy's own conversion.
+    """
+    index = np.int32 if max(data.size, size) <= np.iinfo(np.int32).max else np.int64
+    indptr = np.zeros(size + 1, dtype=index)
+    np.cumsum(row_len, out=indptr[1:])
+    A = csr_matrix((data.ravel(), indices.ravel().astype(index, copy=False), indptr),
+                   shape=(size, size))
+    A.sum_duplicates()
+    return A

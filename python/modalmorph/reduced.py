@@ -9,6 +9,7 @@ Gaussian basis) give the displacement of any vertex X as g(X)^T c(t): no extra w
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 #: Rows of the vertex-by-node Gaussian matrix evaluated at once (bounds the scratch memory to
@@ -20,8 +21,13 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     """Indices (m,) of a farthest-point sample of ``points`` (n, dim), in pick order.
 
     Starts at the point farthest from the centroid (deterministic) and adds, one at a time, the
-    point farthest from those picked; O(n m) time, O(n) memory.  The sample is nearly uniform
-    in space (a Poisson-disk-like set whose spacing is about the largest gap).
+    point farthest from those picked.  The sample is nearly uniform in space (a Poisson-disk-like
+    set whose spacing is about the largest gap).
+
+    Each pick can only bring closer the points nearer to it than its own distance to the sample
+    (the largest gap), so only those, found in a k-d tree, are updated: about n log m work in
+    all rather than n m.  Their squared distances are computed exactly as a full update would,
+    so the picks, ties included, are the same.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = pts.shape[0]
@@ -30,10 +36,14 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     first = int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))
     picked[0] = first
     d2 = np.sum((pts - pts[first]) ** 2, axis=1)
+    tree = cKDTree(pts) if m > 1 else None
     for i in range(1, m):
         nxt = int(np.argmax(d2))
         picked[i] = nxt
-        np.minimum(d2, np.sum((pts - pts[nxt]) ** 2, axis=1), out=d2)
+        # The radius is padded for the tree's own rounding of the distances.
+        near = np.asarray(tree.query_ball_point(pts[nxt], np.sqrt(d2[nxt]) * (1.0 + 1e-9),
+                                                return_sorted=False), dtype=np.intp)
+        d2[near] = np.minimum(d2[near], np.sum((pts[near] - pts[nxt]) ** 2, axis=1))
     return picked
 
 

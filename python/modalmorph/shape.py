@@ -55,9 +55,8 @@ class Shape:
                 pairs.append(np.column_stack([polys.ravel(), np.roll(polys, -1, axis=1).ravel()]))
         if not pairs:
             return np.zeros((0, 2), dtype=np.int64)
-        e = np.sort(np.concatenate(pairs), axis=1)
-        e = e[e[:, 0] != e[:, 1]]
-        return np.unique(e, axis=0)
+        e = np.concatenate(pairs)
+        return unique_edges(e[e[:, 0] != e[:, 1]])
 
     def triangles(self) -> np.ndarray:
         """The polygons fanned into triangles, (t, 3) int."""
@@ -74,23 +73,74 @@ def _by_size(cells: tuple) -> dict:
     return {size: np.asarray(group, dtype=np.int64).reshape(-1, size) for size, group in groups.items()}
 
 
+def unique_edges(pairs: np.ndarray) -> np.ndarray:
+    """Unique undirected edges of an (m, 2) integer array of point-index pairs.
+
+    Returns the rows (i, j), i <= j, in lexicographic order and the input's dtype: the result of
+    ``np.unique(np.sort(pairs, axis=1), axis=0)``, which compares rows as opaque records and is
+    many times slower than sorting one int64 key per row, as here (the index span must stay below
+    3e9 for the key to fit).  The keys are deduplicated by hand, not with ``np.unique``: numpy
+    2.x's is tens of times slower than a sort on a million keys.
+    """
+    pairs = np.asarray(pairs)
+    if len(pairs) == 0:
+        return np.zeros((0, 2), dtype=pairs.dtype)
+    i = np.minimum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    j = np.maximum(pairs[:, 0], pairs[:, 1]).astype(np.int64)
+    lo = int(i.min())
+    span = int(j.max()) - lo + 1
+    key = np.sort((i - lo) * span + (j - lo))
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])]
+    out = np.empty((len(key), 2), dtype=pairs.dtype)
+    out[:, 0] = key // span + lo
+    out[:, 1] = key % span + lo
+    return out
+
+
 def _as_index_arrays(cells: Sequence | None, n: int, what: str, name: str) -> tuple:
+    """Validated cells: a tuple of int64 index arrays, empty cells dropped.
+
+    The cells are checked all at once (per-cell checks in a Python loop took over a second for
+    200,000 triangles); an error names the first offending cell, as a check cell by cell would.
+    """
     if cells is None:
         return ()
     if isinstance(cells, np.ndarray) and cells.ndim == 2:
-        cells = list(cells)
-    out = []
-    for c in cells:
-        c = np.asarray(c)
-        if c.size == 0:
-            continue
-        if not np.issubdtype(c.dtype, np.integer):
+        if cells.size == 0:
+            return ()
+        if not np.issubdtype(cells.dtype, np.integer):
             raise ModalMorphError(f"{name}: {what} must hold integer point indices")
-        if c.min() < 0 or c.max() >= n:
-            raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(c.max())}, "
-                                  f"but the shape has {n} points")
-        out.append(c.astype(np.int64))
-    return tuple(out)
+        _check_range(cells, cells.min(axis=1), cells.max(axis=1), n, what, name)
+        return tuple(cells.astype(np.int64))
+    arrays = [a for a in (np.asarray(c) for c in cells) if a.size]
+    # The cells before the first non-integer one are range-checked first: a check cell by cell
+    # reports an index out of range before a later cell's type.
+    integer = {dt: np.issubdtype(dt, np.integer) for dt in {a.dtype for a in arrays}}
+    stop = next((k for k, a in enumerate(arrays) if not integer[a.dtype]), len(arrays))
+    good = arrays[:stop]
+    flat_cells = all(a.ndim == 1 for a in good)
+    if good:
+        flat = np.concatenate(good if flat_cells else [a.ravel() for a in good],
+                              dtype=np.int64, casting="unsafe")
+        sizes = np.array([a.size for a in good])
+        starts = np.cumsum(sizes) - sizes
+        _check_range(good, np.minimum.reduceat(flat, starts), np.maximum.reduceat(flat, starts),
+                     n, what, name)
+    if stop < len(arrays):
+        raise ModalMorphError(f"{name}: {what} must hold integer point indices")
+    if not good:
+        return ()
+    if flat_cells and np.all(sizes == sizes[0]):
+        return tuple(flat.reshape(len(good), -1))
+    return tuple(flat[s:s + a.size].reshape(a.shape) for s, a in zip(starts.tolist(), good))
+
+
+def _check_range(cells, lo: np.ndarray, hi: np.ndarray, n: int, what: str, name: str) -> None:
+    """Raise for the first cell whose smallest (``lo``) or largest (``hi``) index is not in [0, n)."""
+    bad = np.flatnonzero((lo < 0) | (hi >= n))
+    if len(bad):
+        raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(cells[bad[0]].max())}, "
+                              f"but the shape has {n} points")
 
 
 def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:

@@ -269,3 +269,17 @@ def test_blockwise_projection_equals_the_full_triple_product(dim):
         ref = (P.T @ matrix @ P).toarray()
         np.testing.assert_allclose(project(W, matrix, dim).toarray(), (ref + ref.T) / 2,
                                    atol=1e-12 * np.abs(ref).max())
+
+
+def test_sparse_bar_modes_are_deterministic_run_to_run():
+    """Shift-invert Lanczos from a fixed start vector: the same input gives bit-identical modes
+    twice in one process (ARPACK's default start is random)."""
+    from modalmorph.axial import bar_edges, bar_matrices
+    from modalmorph.modes import truss_modes
+    p = surface_pair(1100, 1000, seed=4)
+    X = frame_of(p.source.points).apply(p.source.points)
+    K, M = bar_matrices(X, bar_edges(Shape(X, p.source.lines, p.source.polys)), MAT)
+    first, second = truss_modes(X, K, M, count=40), truss_modes(X, K, M, count=40)
+    assert first.info["solver"].startswith("sparse shift-invert")
+    np.testing.assert_array_equal(first.values, second.values)
+    np.testing.assert_array_equal(first.vectors, second.vectors)

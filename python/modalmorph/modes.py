@@ -233,7 +233,9 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
     shift = -1e-6 * float(K.diagonal().mean() / M.diagonal().mean())
     lu = splu((K - shift * M).tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0)
     inverse = LinearOperator((N, N), matvec=lu.solve, dtype=np.float64)
-    values, vecs = eigsh(K, k=count, M=M, sigma=shift, which="LM", OPinv=inverse)
+    # A fixed start vector: ARPACK's default is random, which made results differ run to run.
+    start = np.random.default_rng(0).standard_normal(N)
+    values, vecs = eigsh(K, k=count, M=M, sigma=shift, which="LM", OPinv=inverse, v0=start)
     norms = np.einsum("ij,ij->j", vecs, M @ vecs)
     if not np.all(norms > 0):
         raise ModalMorphError("the mass matrix is not positive definite on the modes found (a Ritz "

@@ -302,8 +302,9 @@ def with_residual(modes: Modes, points: np.ndarray, K, M, D: np.ndarray) -> tupl
     100,000-vertex surfaces it ended further from the target than it started).  Following the
     load-dependent Ritz vectors of structural dynamics (Wilson, Yuan and Dickens, 1982), the part
     of D that the modes miss, M-orthogonalised against them, joins the basis; K and M are
-    projected onto it (Rayleigh-Ritz, r + 1 functions) and the small problem solved again, so
-    the result is M-orthonormal and K-orthogonal and spans D exactly.
+    projected onto it (Rayleigh-Ritz, r + 1 functions; the modes' own block is Lambda and I) and
+    the small problem solved again, so the result is M-orthonormal and K-orthogonal and spans D
+    exactly.
 
     Parameters
     ----------
@@ -331,8 +332,18 @@ def with_residual(modes: Modes, points: np.ndarray, K, M, D: np.ndarray) -> tupl
     share = missed / total if total > 0 else 0.0
     if share <= RESIDUAL_RTOL:
         return modes, share
-    B = np.column_stack([phi, residual / np.sqrt(missed)])
-    Kb, Mb = B.T @ (K @ B), B.T @ (M @ B)
-    values, Y = eigh((Kb + Kb.T) / 2.0, (Mb + Mb.T) / 2.0)
+    psi = residual / np.sqrt(missed)
+    B = np.column_stack([phi, psi])
+    # The modes are K- and M-orthogonal already (Phi^T K Phi = Lambda, Phi^T M Phi = I), so only
+    # the new column's products are needed: one sparse product each instead of r + 1.
+    Kpsi, Mpsi = K @ psi, M @ psi
+    Kb = np.zeros((B.shape[1], B.shape[1]))
+    Mb = np.eye(B.shape[1])
+    Kb[:-1, :-1] = np.diag(modes.values)
+    Kb[:-1, -1] = Kb[-1, :-1] = phi.T @ Kpsi
+    Kb[-1, -1] = psi @ Kpsi
+    Mb[:-1, -1] = Mb[-1, :-1] = phi.T @ Mpsi
+    Mb[-1, -1] = psi @ Mpsi
+    values, Y = eigh(Kb, Mb)
     info = dict(modes.info, residual_vector=True, residual_share=share)
     return _finish(points, values, (B @ Y).reshape(n, dim, -1), info), share

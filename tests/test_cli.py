@@ -47,8 +47,11 @@ def test_morph_writes_pvd_frames_and_report(files, tmp_path, contour_pair):
     last = read_polydata(tmp_path / sets[-1].get("file"))
     assert last.GetNumberOfLines() == 1
     fd = last.GetFieldData()
-    assert fd.GetArray("HausdorffToTarget").GetValue(0) == pytest.approx(report["frames"]["hausdorff_to_target"][-1])
-    assert fd.GetArray("MeanDistanceToTarget").GetValue(0) < 0.02
+    assert fd.GetArray("Hausdorff").GetValue(0) == pytest.approx(report["frames"]["hausdorff_to_target"][-1])
+    assert fd.GetArray("MeanDistance").GetValue(0) < 0.02
+    assert fd.GetArray("TimeValue").GetValue(0) == pytest.approx(times[-1])
+    for name in ("Displacement", "DistanceToTarget", "DistanceToGoal"):
+        assert last.GetPointData().GetArray(name) is not None
     assert report["parameters"]["damping"] == [0.7, 1.0]
     assert {"numpy", "scipy", "vtk", "modalmorph"} <= set(report["versions"])
     assert set(report["timings_s"]) == {"model", "modes", "matching", "dynamics"}

@@ -221,9 +221,12 @@ def test_morph_frames_are_the_engine_shapes(contours):
         frame = _frame(alg, expected.times[i])
         np.testing.assert_allclose(polydata_points(frame)[:, :2], expected.frames[i], atol=1e-9)
         np.testing.assert_allclose(_array(frame, "Displacement"), polydata_points(frame) - source_pts)
-        np.testing.assert_allclose(_array(frame, "DistanceToTarget"),
+        np.testing.assert_allclose(_array(frame, "DistanceToGoal"),
                                    np.linalg.norm(expected.frames[i] - expected.targets, axis=1))
-        assert _field(frame, "Time") == expected.times[i]
+        target = polydata_points(contours[1])[:, :2]
+        nearest = np.min(np.linalg.norm(expected.frames[i][:, None] - target[None], axis=2), axis=1)
+        np.testing.assert_allclose(_array(frame, "DistanceToTarget"), nearest, rtol=1e-12)
+        assert _field(frame, "TimeValue") == expected.times[i]
         assert frame.GetInformation().Get(vtkDataObject.DATA_TIME_STEP()) == expected.times[i]
         for key, name in (("mean_distance", "MeanDistance"), ("hausdorff", "Hausdorff"),
                           ("strain_energy", "StrainEnergy")):

@@ -236,9 +236,9 @@
         equation of motion by mode superposition. The output is temporal: one time step per
         integration step (model time units, see Time Step), so the animation toolbar plays the
         morph; between steps the shape is interpolated linearly, outside the range it is
-        clamped. Point data: Displacement (vector from the source) and DistanceToTarget (from
-        each node to the point it is pulled to, input length unit). Field data: Time and the
-        frame's metrics MeanDistance, Hausdorff (over the target's bounding-box diagonal),
+        clamped. Point data (input length unit): Displacement (vector from the source),
+        DistanceToTarget (to the nearest target point) and DistanceToGoal (to the point the node
+        is pulled to). Field data: TimeValue and the frame's metrics MeanDistance, Hausdorff (over the target's bounding-box diagonal),
         StrainEnergy, Matched and Converged. The solve is cached: moving the time slider does
         not re-solve; changing an input or a property does. Bad input is reported in the output
         window and leaves the output empty.

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 
 from .errors import ModalMorphError
-from .geometry import nearest_distances, point_tree
+from .geometry import point_tree
 from .pipeline import match, morph
 from .report import morph_report, write_json
-from .vtkio import (add_field_value, add_point_array, polydata_like, read_polydata, shape_from_polydata,
-                    write_polydata, write_pvd)
+from .vtkio import (add_field_value, add_point_array, morph_frame, polydata_like, read_polydata,
+                    shape_from_polydata, write_polydata, write_pvd)
 
 #: The embedded demo pair (Sunnybrook SC-HF-I-07, slice 3, CC0): end-diastole to end-systole.
 DEMO_CASE = ("SC-HF-I-07", 3)
@@ -38,24 +38,9 @@ def run_match(source: Path, target: Path, output: Path, options: dict, progress)
 
 
 def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
-    """One polydata per frame: source connectivity, Displacement, DistanceToTarget, metrics."""
-    frames = []
-    start = result.frames[0]
+    """One polydata per frame (:func:`modalmorph.vtkio.morph_frame` at each frame time)."""
     tree = point_tree(target_points)
-    for i, pts in enumerate(result.frames):
-        pd = polydata_like(src_pd, pts)
-        disp = pts - start
-        if disp.shape[1] == 2:
-            disp = np.hstack([disp, np.zeros((disp.shape[0], 1))])
-        add_point_array(pd, "Displacement", disp)
-        add_point_array(pd, "DistanceToTarget", nearest_distances(pts, target_points, tree))
-        add_field_value(pd, "TimeValue", result.times[i])
-        add_field_value(pd, "MeanDistanceToTarget", result.metrics["mean_distance"][i])
-        add_field_value(pd, "HausdorffToTarget", result.metrics["hausdorff"][i])
-        add_field_value(pd, "StrainEnergy", result.metrics["strain_energy"][i])
-        add_field_value(pd, "MatchedCount", result.metrics["matched"])
-        frames.append(pd)
-    return frames
+    return [morph_frame(src_pd, result, t, target_points, tree) for t in result.times]
 
 
 def run_morph(source: Path, target: Path, output: Path, options: dict, progress):

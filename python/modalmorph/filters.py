@@ -29,11 +29,11 @@ from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
 from . import match, morph
 from .errors import ModalMorphError
+from .geometry import point_tree
 from .options import DEFAULTS
 from .results import Match, Morph
 from .shape import Shape
-from .vtkio import (add_field_value, add_point_array, polydata_from_shape, polydata_like,
-                    polydata_points, shape_from_polydata)
+from .vtkio import add_point_array, morph_frame, polydata_from_shape, polydata_points, shape_from_polydata
 
 _SDDP = vtkStreamingDemandDrivenPipeline
 
@@ -232,11 +232,10 @@ class LagrangeMorphFilter(_ShapePairFilter):
     """Transitional shapes from the source to the target, as a temporal output.
 
     The output's time steps are the engine's frame times (model time units); the shape at a
-    requested time is clamped to that range and interpolated linearly between frames. Point data:
-    ``Displacement`` (vector from the source) and ``DistanceToTarget`` (from each node to the point
-    it is pulled to, input length unit). Field data: ``Time`` and the frame's metrics (per-frame
-    ones interpolated like the shape). The solve is cached on the inputs' modification times and
-    the properties, so a new time only re-samples it.
+    requested time is clamped to that range and interpolated linearly between frames; its point
+    and field data are those of the CLI's frames (:func:`modalmorph.vtkio.morph_frame`). The solve
+    is cached on the inputs' modification times and the properties, so a new time only re-samples
+    it.
     """
 
     properties = PROPERTIES
@@ -245,6 +244,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
         super().__init__(n_outputs=1)
         self._key: Optional[tuple] = None
         self._solution: Morph | Exception | None = None
+        self._target: tuple = ()                        # target points and their k-d tree
         self.solve_count = 0
 
     def GetSolveCount(self) -> int:
@@ -262,6 +262,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
                 options = self.options()
                 source, target = self._shapes(source_pd, target_pd, options["dim"])
                 self._solution = morph(source, target, progress=self._progress, **options)
+                self._target = (target.points, point_tree(target.points))
             except Exception as exc:  # noqa: BLE001 -- kept, reported by RequestData
                 self._solution = exc
         if isinstance(self._solution, Exception):
@@ -298,7 +299,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
             result = self._solve()
             source_pd = self.GetInputDataObject(0, 0)
             time = _requested_time(out_info.GetInformationObject(0), result.times)
-            frame = morph_frame(source_pd, result, time)
+            frame = morph_frame(source_pd, result, time, *self._target)
         except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
             return self._fail(exc, out_info)
         output = vtkPolyData.GetData(out_info, 0)
@@ -312,22 +313,3 @@ def _requested_time(info, times: np.ndarray) -> float:
     if not info.Has(_SDDP.UPDATE_TIME_STEP()):
         return float(times[0])
     return float(np.clip(info.Get(_SDDP.UPDATE_TIME_STEP()), times[0], times[-1]))
-
-
-def morph_frame(source_pd: vtkPolyData, result: Morph, time: float) -> vtkPolyData:
-    """The source's cells at the morph's shape at ``time``, with point and field data."""
-    points = result.at(time)
-    frame = polydata_like(source_pd, points)
-    add_point_array(frame, "Displacement", polydata_points(frame) - polydata_points(source_pd))
-    add_point_array(frame, "DistanceToTarget", np.linalg.norm(points - result.targets, axis=1))
-    add_field_value(frame, "Time", time)
-    for name, value in result.metrics.items():
-        if np.ndim(value) == 1 and len(value) == len(result.times):
-            value = np.interp(time, result.times, value)
-        add_field_value(frame, _camel(name), float(value))
-    return frame
-
-
-def _camel(name: str) -> str:
-    """``mean_distance`` -> ``MeanDistance``."""
-    return "".join(part[:1].upper() + part[1:] for part in name.split("_"))

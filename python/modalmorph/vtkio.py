@@ -15,6 +15,8 @@ from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkIntArray, vtkPoints, vtk
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 
 from .errors import ModalMorphError
+from .geometry import nearest_distances, point_tree
+from .results import Morph
 from .shape import Shape, as_shape, infer_dim
 
 #: File endings :func:`read_polydata` understands.
@@ -118,6 +120,37 @@ def add_field_value(pd: vtkPolyData, name: str, value) -> None:
         arr.SetName(name)
         arr.InsertNextValue(float(value))
     pd.GetFieldData().AddArray(arr)
+
+
+def morph_frame(source_pd: vtkPolyData, result: Morph, time: float, target_points: np.ndarray,
+                target_tree=None) -> vtkPolyData:
+    """The morph's shape at ``time`` with the source's cells, as written by the CLI and the
+    ParaView filter alike.
+
+    Point data, in the input's length unit: ``Displacement`` (vector from the source's points),
+    ``DistanceToTarget`` (to the nearest target point) and ``DistanceToGoal`` (to the point the
+    vertex is pulled to: its match, or its neighbourhood target).  Field data: ``TimeValue`` and
+    the frame's metrics, named from their keys (``mean_distance`` -> ``MeanDistance``); per-frame
+    ones are interpolated in time like the shape, so at a frame time they are that frame's.
+
+    Parameters
+    ----------
+    target_tree : cKDTree, optional
+        :func:`modalmorph.geometry.point_tree` of ``target_points``, to share between frames.
+    """
+    points = result.at(time)
+    tree = point_tree(target_points) if target_tree is None else target_tree
+    frame = polydata_like(source_pd, points)
+    add_point_array(frame, "Displacement", polydata_points(frame) - polydata_points(source_pd))
+    add_point_array(frame, "DistanceToTarget", nearest_distances(points, target_points, tree))
+    add_point_array(frame, "DistanceToGoal", np.linalg.norm(points - result.targets, axis=1))
+    add_field_value(frame, "TimeValue", time)
+    for name, value in result.metrics.items():
+        if np.ndim(value) == 1 and len(value) == len(result.times):
+            value = np.interp(time, result.times, value)
+        add_field_value(frame, "".join(part[:1].upper() + part[1:] for part in name.split("_")),
+                        float(value))
+    return frame
 
 
 def read_polydata(path: str | os.PathLike) -> vtkPolyData:

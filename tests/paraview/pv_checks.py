@@ -112,7 +112,8 @@ def check_frames(s: Session) -> None:
     assert _field(last, "MeanDistance") == e.metrics["mean_distance"][-1]
     displacement = last.GetPointData().GetArray("Displacement")
     assert displacement.GetNumberOfComponents() == 3
-    assert last.GetPointData().GetArray("DistanceToTarget") is not None
+    for name in ("Displacement", "DistanceToTarget", "DistanceToGoal"):
+        assert last.GetPointData().GetArray(name) is not None, name
 
 
 def check_cache(s: Session) -> None:

@@ -10,7 +10,8 @@ surface, the target warped, scaled and turned 30 degrees, with known corresponde
 Accuracy is the angle (radians, on the underlying sphere) between a source vertex's true and found
 partner: "modal" for the modal matches (on the reduced Sclaroff path, the sampled model nodes
 only), "morph" for every vertex (its nearest target vertex once the morph has carried it to its
-final frame).  "precision" is the share of errors below TOLERANCE_RAD.
+final frame).  "precision" is the share of errors below TOLERANCE_RAD.  "final distance" is the last
+frame's mean symmetric distance to the target over its bounding-box diagonal.
 
 The pycpd comparison runs deformable CPD (Myronenko & Song) on the ``--cpd-size`` pair with the
 Python given by ``--cpd-python`` (a venv with numpy, scipy and pycpd:
@@ -116,8 +117,8 @@ def main() -> None:
         print(json.dumps(out))
         return
     print(f"| vertices (src/tgt) | path | model s | modes s | matching s | dynamics s | total s | "
-          f"peak MB | modal median rad / precision | morph median rad / precision |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          f"peak MB | modal median rad / precision | morph median rad / precision | final distance |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for element in args.paths:
         for n in args.sizes:
@@ -128,7 +129,7 @@ def main() -> None:
             t = r["timings"]
             print(f"| {r['n']}/{r['n_target']} | {r['path']} | {t['model']:.1f} | {t['modes']:.1f} | "
                   f"{t['matching']:.1f} | {t['dynamics']:.1f} | {r['total_s']:.1f} | {r['peak_mb']:.0f} | "
-                  f"{_fmt(r['modal'])} | {_fmt(r['morph'])} |", flush=True)
+                  f"{_fmt(r['modal'])} | {_fmt(r['morph'])} | {r['final_mean_distance']:.4f} |", flush=True)
     for element in args.paths:
         mine = sorted((r for r in rows if r["path"].startswith(element)), key=lambda r: r["n"])
         if len(mine) >= 2:

@@ -116,8 +116,8 @@ def main() -> None:
         out = worker_cpd(n, int(extra)) if kind == "cpd" else worker_modalmorph(n, extra)
         print(json.dumps(out))
         return
-    print(f"| vertices (src/tgt) | path | model s | modes s | matching s | dynamics s | total s | "
-          f"peak MB | modal median rad / precision | morph median rad / precision | final distance |")
+    print("| vertices (src/tgt) | path | model s | modes s | matching s | dynamics s | total s | "
+          "peak MB | modal median rad / precision | morph median rad / precision | final distance |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows = []
     for element in args.paths:

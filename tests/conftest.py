@@ -1,5 +1,4 @@
 """Shared fixtures: small synthetic shape pairs with known correspondences."""
-import numpy as np
 import pytest
 
 from modalmorph import synthetic

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 from scipy.sparse import coo_matrix
-from scipy.spatial import ConvexHull, Delaunay
+from scipy.spatial import Delaunay
 
 from modalmorph import modes as modes_mod
 from modalmorph.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges

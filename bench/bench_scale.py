@@ -2,6 +2,7 @@
 
     python bench/bench_scale.py [--sizes 2000 10000 100000] [--paths sclaroff axial]
                                 [--cpd-python PY] [--cpd-size 10000] [--cpd-iterations 100]
+                                [--cpd-seconds 3600]
 
 Every run is a fresh subprocess, so its peak resident memory (ru_maxrss) is its own.  Pairs are
 ``modalmorph.synthetic.surface_pair(n, 0.9 n)``: two different samplings of one smooth closed
@@ -67,8 +68,13 @@ def worker_modalmorph(n: int, element: str) -> dict:
             "final_mean_distance": float(result.metrics["mean_distance"][-1])}
 
 
-def worker_cpd(n: int, iterations: int) -> dict:
-    """One pycpd deformable registration (in this process)."""
+class _OverBudget(Exception):
+    """Raised from pycpd's callback once the time budget is spent."""
+
+
+def worker_cpd(n: int, iterations: int, seconds: float) -> dict:
+    """One pycpd deformable registration (in this process), stopped after ``iterations`` or once
+    ``seconds`` have passed (its state at that iteration is scored); progress goes to stderr."""
     import resource
     import time
 
@@ -78,22 +84,34 @@ def worker_cpd(n: int, iterations: int) -> dict:
     pair = surface_pair(n, int(0.9 * n), seed=0)
     done = [0]
     t0 = time.perf_counter()
+
+    def progress(iteration, error, X, Y):
+        done[0] = iteration
+        print(f"cpd iteration {iteration}: {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+        if time.perf_counter() - t0 > seconds:
+            raise _OverBudget
+
     reg = DeformableRegistration(X=pair.target.points, Y=pair.source.points, max_iterations=iterations)
-    moved, _ = reg.register(lambda iteration, error, X, Y: done.__setitem__(0, iteration))
+    try:
+        reg.register(progress)
+        state = "converged" if reg.diff <= reg.tolerance else "iteration limit"
+    except _OverBudget:
+        state = f"stopped at the {seconds:g} s budget"
     total = time.perf_counter() - t0
-    return {"n": n, "n_target": pair.target.n, "path": f"pycpd deformable ({done[0]} iterations)",
+    return {"n": n, "n_target": pair.target.n, "path": f"pycpd deformable ({done[0]} iterations, {state})",
             "total_s": total, "timings": {}, "frames": 0,
             "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
-            "modal": None, "morph": _errors(pair, _morph_partners(moved, pair.target.points)),
+            "modal": None, "morph": _errors(pair, _morph_partners(reg.TY, pair.target.points)),
             "final_mean_distance": float("nan")}
 
 
 def run(python: str, *args: str) -> dict | None:
-    """Run this script's worker in a fresh ``python``; its JSON result, or None on failure."""
+    """Run this script's worker in a fresh ``python`` (its stderr shown as it goes); its JSON
+    result, or None on failure."""
     env = dict(os.environ, PYTHONPATH=str(REPO / "python"))
-    proc = subprocess.run([python, __file__, "--worker", *args], capture_output=True, text=True, env=env)
+    proc = subprocess.run([python, __file__, "--worker", *args], stdout=subprocess.PIPE, text=True, env=env)
     if proc.returncode != 0:
-        sys.stderr.write(f"run {' '.join(args)} failed:\n{proc.stderr[-2000:]}\n")
+        sys.stderr.write(f"run {' '.join(args)} failed (exit code {proc.returncode}, see above)\n")
         return None
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
@@ -109,11 +127,14 @@ def main() -> None:
     parser.add_argument("--cpd-python", default="/tmp/bench-venv/bin/python")
     parser.add_argument("--cpd-size", type=int, default=10000)
     parser.add_argument("--cpd-iterations", type=int, default=100)
+    parser.add_argument("--cpd-seconds", type=float, default=3600.0,
+                        help="time budget of the pycpd run; its state when the budget runs out is scored")
     parser.add_argument("--worker", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.worker:
-        kind, n, extra = args.worker[0], int(args.worker[1]), args.worker[2]
-        out = worker_cpd(n, int(extra)) if kind == "cpd" else worker_modalmorph(n, extra)
+        kind, n, extra = args.worker[0], int(args.worker[1]), args.worker[2:]
+        out = (worker_cpd(n, int(extra[0]), float(extra[1])) if kind == "cpd"
+               else worker_modalmorph(n, extra[0]))
         print(json.dumps(out))
         return
     print("| vertices (src/tgt) | path | model s | modes s | matching s | dynamics s | total s | "
@@ -143,7 +164,7 @@ def main() -> None:
     if not found:
         print(f"\npycpd comparison skipped: {args.cpd_python} has no pycpd (see the docstring)")
         return
-    cpd = run(args.cpd_python, "cpd", str(args.cpd_size), str(args.cpd_iterations))
+    cpd = run(args.cpd_python, "cpd", str(args.cpd_size), str(args.cpd_iterations), str(args.cpd_seconds))
     ours = [r for r in rows if r["n"] == args.cpd_size]
     if cpd is None:
         return

@@ -31,8 +31,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .geometry import fit_similarity
-from .matching import (MAX_ITERATIONS, ModalMatch, aligned, alternate, blocks, features, fit_block_maps,
-                       reliable, rotation_angle, start_rotations, TRUST_ANGLE)
+from .matching import (MAX_ITERATIONS, ModalMatch, aligned, alternate, best_alternation, blocks, features,
+                       fit_block_maps, reliable)
 from .modes import Modes
 from .reduced import farthest_point_sample
 
@@ -60,7 +60,8 @@ REFINE_ITERATIONS = 3
 
 
 def _merge(n1: int, n2: int, p: int, d12, j12, d21, i21):
-    """Unique candidate pairs of both directions (see :func:`candidate_pairs`)."""
+    """Unique candidate pairs of both directions from each side's k nearest partners (squared
+    distances d, indices j / i): rows, cols, affinities and each node's nearest partner."""
     k1, k2 = j12.shape[1], i21.shape[1]
     rows = np.concatenate([np.repeat(np.arange(n1), k1), i21.ravel()])
     cols = np.concatenate([j12.ravel(), np.repeat(np.arange(n2), k2)])
@@ -140,32 +141,29 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
-    n1, n2 = X1.shape[0], X2.shape[0]
-    seeded = max(n1, n2) > SEED_NODES
-    s1 = farthest_point_sample(X1, SEED_NODES) if seeded else np.arange(n1)
-    s2 = farthest_point_sample(X2, SEED_NODES) if seeded else np.arange(n2)
-    if seeded:
+    n1 = X1.shape[0]
+    info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs])
+    if max(n1, X2.shape[0]) <= SEED_NODES:
+        rows, cols, z, row_min, iteration, applied = _dense(X1, X2, F1, F2, runs, rule, max_affinity)
+        info.update(matcher="dense affinity (no more nodes than the seeds)")
+    else:
+        s1, s2 = farthest_point_sample(X1, SEED_NODES), farthest_point_sample(X2, SEED_NODES)
         # Start screening on the first SCREEN_NODES seeds (a farthest-point sample itself), then one
         # alternation on all seeds from the winning rotation.
         t1, t2 = s1[:SCREEN_NODES], s2[:SCREEN_NODES]
-        start = _best_start(X1[t1], X2[t2], F1[t1], F2[t2], runs, rule, max_affinity)[7]
-        best = _alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule, max_affinity)
-    else:
-        best = _best_start(X1, X2, F1, F2, runs, rule, max_affinity)
-    _, rows, cols, z, row_min, iteration, applied, rotation, maps = best
-    info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
-                matcher="dense affinity (no more nodes than the seeds)")
-    if seeded:
+        start = best_alternation(X1[t1], X2[t2], F1[t1], F2[t2], runs, rule, max_affinity)[3]
+        _, rows, cols, rotation, _, maps = alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule,
+                                                     max_affinity, MAX_ITERATIONS)
         rows, cols, z, row_min, iteration, applied = _refine(X1, X2, F1, F2, runs, s1[rows], s2[cols],
                                                              s1, rotation, maps, rule, max_affinity, k)
-        info.update(iterations=iteration, seed_nodes=SEED_NODES,
+        info.update(seed_nodes=SEED_NODES,
                     matcher=(f"candidates (k={k} of {PROPOSALS} proposals around {SEED_NODES} "
                              "seed correspondences)"))
     target_index = np.full(n1, -1, dtype=np.int64)
     target_index[rows] = cols
     aff = row_min.copy()
     aff[rows] = z
-    info.update(assignment=applied)
+    info.update(iterations=iteration, assignment=applied)
     return ModalMatch(target_index=target_index, affinity=aff, info=info)
 
 
@@ -182,28 +180,11 @@ def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
     return r[keep], c[keep], z[keep], row_min, applied
 
 
-def _best_start(X1, X2, F1, F2, runs, rule, max_affinity):
-    """The alternation from every start rotation, as in :func:`modalmorph.matching.modal_match`
-    (the shapes' own orientation trusted when its run ends turned less than TRUST_ANGLE); the
-    best run (see :func:`_alternate`)."""
-    best = None
-    for number, start in enumerate(start_rotations(X1.shape[1])):
-        run = _alternate(X1, X2, F1, F2, runs, start, rule, max_affinity)
-        if best is None or run[0] < best[0]:
-            best = run
-        if number == 0 and rotation_angle(run[7]) < TRUST_ANGLE:
-            break
-    return best
-
-
-def _alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity):
-    """One alternation from a start rotation on at most :data:`SEED_NODES` nodes per shape, with the
-    dense affinity and assignment of :mod:`modalmorph.matching`; (score, rows, cols, z, row
-    minima, iterations, rule, rotation, block maps)."""
-    Z, rows, cols, rotation, iteration, maps = alternate(X1, X2, F1, F2, runs, rotation, rule,
-                                                         max_affinity, MAX_ITERATIONS)
-    row_min = np.min(Z, axis=1)
-    return float(np.mean(row_min)), rows, cols, Z[rows, cols], row_min, iteration, rule, rotation, maps
+def _dense(X1, X2, F1, F2, runs, rule, max_affinity):
+    """:func:`modalmorph.matching.best_alternation` with the dense affinity; (rows, cols, their
+    affinities, row minima of Z, iterations, rule)."""
+    Z, rows, cols, _, iteration, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
+    return rows, cols, Z[rows, cols], np.min(Z, axis=1), iteration, rule
 
 
 def _refine(X1, X2, F1, F2, runs, anchor1, anchor2, seeds1, rotation, maps, rule, max_affinity, k):

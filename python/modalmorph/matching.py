@@ -168,6 +168,21 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
     return Z, rows, cols, rotation, iteration, maps
 
 
+def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
+    """The alternation from the shapes' own orientation, kept when it ends turned by less than
+    :data:`TRUST_ANGLE`; otherwise the best of the runs from every start rotation (lowest mean row
+    minimum of Z).  Returns what :func:`alternate` does."""
+    best, best_score = None, np.inf
+    for number, start in enumerate(start_rotations(X1.shape[1])):
+        run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, MAX_ITERATIONS)
+        score = float(np.mean(np.min(run[0], axis=1)))
+        if score < best_score:
+            best, best_score = run, score
+        if number == 0 and rotation_angle(run[3]) < TRUST_ANGLE:
+            break
+    return best
+
+
 def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
                 rule: str = "global", max_affinity: float = 4.0) -> ModalMatch:
     """Match normalised shapes X1 (n1, dim) and X2 (n2, dim) through their modes.
@@ -191,16 +206,7 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
-    best = None
-    for number, start in enumerate(start_rotations(X1.shape[1])):
-        Z, rows, cols, rotation, iteration, _ = alternate(X1, X2, F1, F2, runs, start, rule,
-                                                           max_affinity, MAX_ITERATIONS)
-        score = float(np.mean(np.min(Z, axis=1)))
-        if best is None or score < best[0]:
-            best = (score, Z, rows, cols, iteration)
-        if number == 0 and rotation_angle(rotation) < TRUST_ANGLE:
-            break
-    _, Z, rows, cols, iteration = best
+    Z, rows, cols, _, iteration, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
     target_index = np.full(X1.shape[0], -1, dtype=np.int64)
     target_index[rows] = cols
     aff = np.min(Z, axis=1)

@@ -203,7 +203,7 @@ def project(W: csr_matrix, A, dim: int) -> csc_matrix:
     rows, cols, vals = [], [], []
     for a in range(dim):
         for b in range(a, dim):
-            block = A[a::dim, b::dim]
+            block = first if a == b == 0 else A[a::dim, b::dim]
             if block.nnz == 0:
                 continue
             if a == b and diagonal is not None and (block != first).nnz == 0:
@@ -325,8 +325,9 @@ def with_residual(modes: Modes, points: np.ndarray, K, M, D: np.ndarray) -> tupl
     """
     n, dim = points.shape
     phi = modes.matrix()
-    total = float(D @ (M @ D))
-    residual = D - phi @ (phi.T @ (M @ D))
+    MD = M @ D
+    total = float(D @ MD)
+    residual = D - phi @ (phi.T @ MD)
     residual -= phi @ (phi.T @ (M @ residual))             # second Gram-Schmidt pass
     missed = float(residual @ (M @ residual))
     share = missed / total if total > 0 else 0.0

@@ -23,8 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "python"))
 
 import modalmorph as mm  # noqa: E402
 from modalmorph import synthetic  # noqa: E402
-from modalmorph.axial import bar_edges, bar_matrices  # noqa: E402
-from modalmorph.gaussian import basis_mass, basis_stiffness  # noqa: E402
+from modalmorph.fem.axial import bar_edges, bar_matrices  # noqa: E402
+from modalmorph.fem.gaussian import basis_mass, basis_stiffness  # noqa: E402
 from modalmorph.geometry import frame_of, mean_spacing  # noqa: E402
 from modalmorph.options import DEFAULTS  # noqa: E402
 

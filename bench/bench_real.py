@@ -24,7 +24,7 @@ sys.path.insert(0, str(REPO / "python"))
 
 import modalmorph as mm  # noqa: E402
 from modalmorph.geometry import frame_of  # noqa: E402
-from modalmorph.vtkio import read_polydata, shape_from_polydata  # noqa: E402
+from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
 
 
 def baseline_error(S, T) -> float:

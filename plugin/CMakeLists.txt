@@ -5,7 +5,7 @@ set(modalmorph_package_dir "${PROJECT_SOURCE_DIR}/python/modalmorph")
 set(modalmorph_stage_dir "${CMAKE_CURRENT_BINARY_DIR}/embed")
 set(modalmorph_xml "${PROJECT_SOURCE_DIR}/xml/ModalMorph.xml")
 
-file(GLOB modalmorph_sources CONFIGURE_DEPENDS RELATIVE "${modalmorph_package_dir}"
+file(GLOB_RECURSE modalmorph_sources CONFIGURE_DEPENDS RELATIVE "${modalmorph_package_dir}"
   "${modalmorph_package_dir}/*.py")
 list(SORT modalmorph_sources)
 set(modalmorph_python_modules)

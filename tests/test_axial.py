@@ -4,10 +4,10 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.spatial import Delaunay
 
-from modalmorph import modes as modes_mod
-from modalmorph.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
+from modalmorph.fem import modes as modes_mod
+from modalmorph.fem.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
 from modalmorph.materials import Material
-from modalmorph.modes import axial_modes
+from modalmorph.fem.modes import axial_modes
 from modalmorph.shape import Shape, unique_edges
 
 MAT = Material(E=5.0, nu=0.3, rho=2.0)

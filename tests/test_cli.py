@@ -12,8 +12,8 @@ import pytest
 pytest.importorskip("vtkmodules")
 
 import modalmorph
-from modalmorph.cli import main
-from modalmorph.vtkio import polydata_from_shape, polydata_points, read_polydata, write_polydata
+from modalmorph.frontends.cli import main
+from modalmorph.io.vtkio import polydata_from_shape, polydata_points, read_polydata, write_polydata
 
 
 @pytest.fixture()
@@ -71,7 +71,7 @@ def test_point_list_input(tmp_path, contour_pair, files):
 ])
 def test_bad_parameters_exit_2_with_one_line(files, tmp_path, args, text):
     env = dict(os.environ, PYTHONPATH=str(Path(modalmorph.__file__).parents[1]))
-    proc = subprocess.run([sys.executable, "-m", "modalmorph.cli", "morph", *map(str, files), "-o",
+    proc = subprocess.run([sys.executable, "-m", "modalmorph.frontends.cli", "morph", *map(str, files), "-o",
                            str(tmp_path / "x.pvd"), "--quiet", *args], capture_output=True, text=True,
                           env=env)
     assert proc.returncode == 2

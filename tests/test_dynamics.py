@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from modalmorph.dynamics import integrate, propagators, rayleigh_coefficients
+from modalmorph.dynamics.superposition import integrate, propagators, rayleigh_coefficients
 from modalmorph.options import DEFAULTS
 
 

@@ -1,4 +1,4 @@
-"""The VTK algorithms of :mod:`modalmorph.filters` in plain (pip) VTK, and the ParaView XML."""
+"""The VTK algorithms of :mod:`modalmorph.frontends.filters` in plain (pip) VTK, and the ParaView XML."""
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -16,12 +16,12 @@ from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkPolyData  # noqa: E4
 from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline as SDDP  # noqa: E402
 
 import modalmorph  # noqa: E402
-from modalmorph import filters  # noqa: E402
+from modalmorph.frontends import filters  # noqa: E402
 from modalmorph.materials import MATERIALS  # noqa: E402
 from modalmorph.options import ASSIGNMENTS, DEFAULTS, ELEMENTS, MASSES, OPTION_NAMES  # noqa: E402
 from modalmorph.shape import Shape  # noqa: E402
 from modalmorph.synthetic import contour_pair, surface_pair  # noqa: E402
-from modalmorph.vtkio import polydata_from_shape, polydata_points, shape_from_polydata  # noqa: E402
+from modalmorph.io.vtkio import polydata_from_shape, polydata_points, shape_from_polydata  # noqa: E402
 
 XML = Path(__file__).resolve().parents[1] / "xml" / "ModalMorph.xml"
 PROXY_CLASSES = {"ModalMatchFilter": filters.ModalMatchFilter,

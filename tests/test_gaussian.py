@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from modalmorph.gaussian import basis_mass, basis_stiffness, gaussian_matrix, nodal_matrices
+from modalmorph.fem.gaussian import basis_mass, basis_stiffness, gaussian_matrix, nodal_matrices
 from modalmorph.materials import Material
 
 MAT = Material(E=3.0, nu=0.3, rho=2.0)

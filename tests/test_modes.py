@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from modalmorph.gaussian import nodal_matrices
+from modalmorph.fem.gaussian import nodal_matrices
 from modalmorph.geometry import frame_of, mean_spacing
 from modalmorph.materials import Material
-from modalmorph.modes import gaussian_modes
+from modalmorph.fem.modes import gaussian_modes
 
 MAT = Material(E=2.0, nu=0.35, rho=1.5)
 

@@ -5,15 +5,15 @@ import pytest
 
 import modalmorph as mm
 from modalmorph import scale
-from modalmorph.candidates import candidate_match
+from modalmorph.correspond.candidates import candidate_match
 from modalmorph.geometry import frame_of
-from modalmorph.matching import modal_match
+from modalmorph.correspond.matching import modal_match
 from modalmorph.materials import material_from
-from modalmorph.modes import gaussian_modes
-from modalmorph.reduced import farthest_point_sample, interpolate
+from modalmorph.fem.modes import gaussian_modes
+from modalmorph.fem.reduced import farthest_point_sample, interpolate
 from modalmorph.shape import Shape
 from modalmorph.synthetic import correspondence_angles, surface_pair
-from modalmorph.unmatched import node_targets
+from modalmorph.correspond.unmatched import node_targets
 
 MAT = material_from("polyethylene", None, None, None)
 
@@ -168,8 +168,8 @@ def test_ritz_bar_modes_bound_the_exact_modes_from_above():
     """The Rayleigh-Ritz bar modes on the partition-of-unity basis: rigid modes exact (affine
     fields are in the span), elastic eigenvalues upper bounds within 10 % of shift-invert's,
     M-orthonormal, every vertex a node."""
-    from modalmorph.axial import bar_edges, bar_matrices
-    from modalmorph.modes import _shift_invert, pu_basis
+    from modalmorph.fem.axial import bar_edges, bar_matrices
+    from modalmorph.fem.modes import _shift_invert, pu_basis
     p = surface_pair(1500, 1000, seed=1)
     X = frame_of(p.source.points).apply(p.source.points)
     edges = bar_edges(Shape(X, p.source.lines, p.source.polys))
@@ -188,7 +188,7 @@ def test_ritz_bar_modes_bound_the_exact_modes_from_above():
 def test_seeded_candidate_matching_finds_the_correspondences(monkeypatch):
     """Beyond SEED_NODES the starts run on seeds and the full sets are refined on proposals:
     the result must stay close to the dense matcher's precision."""
-    from modalmorph import candidates
+    from modalmorph.correspond import candidates
     monkeypatch.setattr(candidates, "SEED_NODES", 300)
     p = surface_pair(900, 800, seed=3)
     X1 = frame_of(p.source.points).apply(p.source.points)
@@ -205,7 +205,7 @@ def test_seeded_candidate_matching_finds_the_correspondences(monkeypatch):
 
 
 def test_greedy_global_assignment_is_one_to_one_and_cheapest_first():
-    from modalmorph.candidates import sparse_assign
+    from modalmorph.correspond.candidates import sparse_assign
     rows = np.array([0, 0, 1, 1, 2])
     cols = np.array([0, 1, 0, 1, 1])
     z = np.array([0.1, 0.2, 0.05, 0.9, 0.3])
@@ -218,8 +218,8 @@ def test_greedy_global_assignment_is_one_to_one_and_cheapest_first():
 def test_residual_vector_spans_the_target_and_keeps_the_modes_orthonormal():
     """with_residual: the augmented basis is M-orthonormal and K-orthogonal, represents the
     target displacement exactly, and leaves modes that already span it unchanged."""
-    from modalmorph.axial import bar_edges, bar_matrices
-    from modalmorph.modes import truss_modes, with_residual
+    from modalmorph.fem.axial import bar_edges, bar_matrices
+    from modalmorph.fem.modes import truss_modes, with_residual
     p = surface_pair(500, 450, seed=2)
     X = frame_of(p.source.points).apply(p.source.points)
     K, M = bar_matrices(X, bar_edges(Shape(X, p.source.lines, p.source.polys)), MAT)
@@ -258,7 +258,7 @@ def test_blockwise_projection_equals_the_full_triple_product(dim):
     """project(W, A) = P^T A P with P = W kron I (pu_basis), for a truss's K and M and for a
     symmetric matrix whose diagonal component blocks differ."""
     import scipy.sparse as sp
-    from modalmorph.modes import project, pu_basis, pu_weights
+    from modalmorph.fem.modes import project, pu_basis, pu_weights
     rng = np.random.default_rng(dim)
     X = rng.normal(size=(400, dim))
     W, P = pu_weights(X, nodes=30), pu_basis(X, nodes=30)
@@ -274,8 +274,8 @@ def test_blockwise_projection_equals_the_full_triple_product(dim):
 def test_sparse_bar_modes_are_deterministic_run_to_run():
     """Shift-invert Lanczos from a fixed start vector: the same input gives bit-identical modes
     twice in one process (ARPACK's default start is random)."""
-    from modalmorph.axial import bar_edges, bar_matrices
-    from modalmorph.modes import truss_modes
+    from modalmorph.fem.axial import bar_edges, bar_matrices
+    from modalmorph.fem.modes import truss_modes
     p = surface_pair(1100, 1000, seed=4)
     X = frame_of(p.source.points).apply(p.source.points)
     K, M = bar_matrices(X, bar_edges(Shape(X, p.source.lines, p.source.polys)), MAT)

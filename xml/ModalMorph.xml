@@ -1,7 +1,7 @@
 <?xml version="1.0"?>
 <!--
   ServerManager configuration of the ModalMorph ParaView plugin, written by hand.
-  Both proxies are Python algorithms (modalmorph.filters) created by vtkSIPythonSourceProxy;
+  Both proxies are Python algorithms (modalmorph.frontends.filters) created by vtkSIPythonSourceProxy;
   every property calls the algorithm's Set<Name> method. Property defaults must equal the
   engine's (modalmorph.options.DEFAULTS): tests/test_filters_vtk.py checks them, the
   enumerations and the documentation. The value standing for the engine's None ("automatic",

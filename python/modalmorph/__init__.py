@@ -2,7 +2,7 @@
 
 Finite-element models (Sclaroff's isoparametric Gaussian element or grouped linear axial elements),
 modal matching, and transitional shapes by Lagrange's equation solved by mode superposition.
-The core is numpy/scipy only; :mod:`modalmorph.vtkio` and :mod:`modalmorph.filters` use VTK.
+The core is numpy/scipy only; :mod:`modalmorph.io.vtkio` and :mod:`modalmorph.frontends.filters` use VTK.
 """
 from .errors import ModalMorphError
 from .materials import MATERIALS, Material

@@ -11,20 +11,20 @@ from typing import Callable, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .axial import bar_edges, bar_matrices
-from .candidates import DENSE_AFFINITY_LIMIT, candidate_match
-from .dynamics import integrate
+from .fem.axial import bar_edges, bar_matrices
+from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
+from .dynamics.superposition import integrate
 from .errors import ModalMorphError
 from .geometry import (Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
                        symmetric_distances)
-from .matching import ModalMatch, modal_match
-from .modes import Modes, gaussian_modes, truss_modes, with_residual
+from .correspond.matching import ModalMatch, modal_match
+from .fem.modes import Modes, gaussian_modes, truss_modes, with_residual
 from .options import Options, make_options
-from .reduced import farthest_point_sample, interpolate
+from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, infer_dim
-from .unmatched import node_targets
+from .correspond.unmatched import node_targets
 
 Progress = Optional[Callable[[float, str], None]]
 

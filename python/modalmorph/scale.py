@@ -9,7 +9,7 @@ Paths
     N = nodes x dim degrees of freedom.
 ``reduced``
     Sclaroff's element on ``nodes`` farthest-point samples of each shape, every vertex carried by
-    the element's interpolation (:mod:`modalmorph.reduced`); or the bar truss at full resolution
+    the element's interpolation (:mod:`modalmorph.fem.reduced`); or the bar truss at full resolution
     with sparse matrices and only its :data:`AXIAL_MODES` lowest modes (shift-invert Lanczos).
 ``auto``
     ``dense`` when its estimate is within :data:`AUTO_SECONDS` and :data:`AUTO_BYTES`, else

@@ -236,7 +236,7 @@ class ModalMorphTest(ScriptedLoadableModuleTest):
         if not ModalMorphWidget.engineReady():
             self.skipTest("the engine's packages are not installed")
         import modalmorph
-        from modalmorph.vtkio import polydata_points, shape_from_polydata
+        from modalmorph.io.vtkio import polydata_points, shape_from_polydata
         from ModalMorphLib import logic as lib
 
         source, target = self._sunnybrook_models()

@@ -27,7 +27,7 @@ def shapes(work: Path) -> dict:
     """Write the test shapes as .vtp files (a contour pair and three bad targets); their paths."""
     from modalmorph.shape import Shape
     from modalmorph.synthetic import contour_pair
-    from modalmorph.vtkio import polydata_from_shape, write_polydata
+    from modalmorph.io.vtkio import polydata_from_shape, write_polydata
     from vtkmodules.vtkCommonDataModel import vtkPolyData
 
     pair = contour_pair(40, 36)
@@ -48,7 +48,7 @@ class Session:
 
     def __init__(self, paths: dict, filters: dict):
         import modalmorph
-        from modalmorph.vtkio import read_polydata, shape_from_polydata
+        from modalmorph.io.vtkio import read_polydata, shape_from_polydata
 
         self.paths = paths
         self.source = XMLPolyDataReader(FileName=[str(paths["source"])])
@@ -66,7 +66,7 @@ class Session:
 
 
 def _points(pd) -> np.ndarray:
-    from modalmorph.vtkio import polydata_points
+    from modalmorph.io.vtkio import polydata_points
     return polydata_points(pd)
 
 
@@ -76,7 +76,7 @@ def _field(pd, name: str) -> float:
 
 def check_loading(s: Session) -> None:
     """Both filters exist, with inputs Source (port 0) and Target (port 1)."""
-    import modalmorph.filters as filters
+    import modalmorph.frontends.filters as filters
     for proxy in (s.match, s.morph):
         inputs = [(name, proxy.SMProxy.GetProperty(name)) for name in ("Source", "Target")]
         for port, (name, prop) in enumerate(inputs):

@@ -19,7 +19,7 @@ from vtkmodules.vtkFiltersSources import vtkSphereSource  # noqa: E402
 
 import modalmorph  # noqa: E402
 from modalmorph.synthetic import contour_pair, surface_pair  # noqa: E402
-from modalmorph.vtkio import polydata_from_shape, polydata_points, shape_from_polydata  # noqa: E402
+from modalmorph.io.vtkio import polydata_from_shape, polydata_points, shape_from_polydata  # noqa: E402
 from ModalMorphLib import logic  # noqa: E402
 
 CONTOUR_OPTIONS = {"steps": 25, "dt": 0.7071}

@@ -19,7 +19,7 @@ from vtkmodules.vtkFiltersGeneral import vtkTransformPolyDataFilter
 
 import modalmorph
 from modalmorph.options import make_options
-from modalmorph.vtkio import (add_field_value, add_point_array, polydata_like, polydata_points,
+from modalmorph.io.vtkio import (add_field_value, add_point_array, polydata_like, polydata_points,
                               shape_from_polydata)
 
 #: Name and unit of the sequence's numeric index: the engine's time, in 1/omega_1 (omega_1 the

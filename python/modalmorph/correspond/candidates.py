@@ -30,11 +30,11 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geometry import fit_similarity
+from ..geometry import fit_similarity
 from .matching import (MAX_ITERATIONS, ModalMatch, aligned, alternate, best_alternation, blocks, features,
                        fit_block_maps, reliable)
-from .modes import Modes
-from .reduced import farthest_point_sample
+from ..fem.modes import Modes
+from ..fem.reduced import farthest_point_sample
 
 #: Candidates per node and direction.
 CANDIDATES = 8

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModalMorphError
-from .geometry import point_tree
-from .pipeline import match, morph
-from .report import morph_report, write_json
-from .vtkio import (add_field_value, add_point_array, morph_frame, polydata_like, read_polydata,
+from ..errors import ModalMorphError
+from ..geometry import point_tree
+from ..pipeline import match, morph
+from ..io.report import morph_report, write_json
+from ..io.vtkio import (add_field_value, add_point_array, morph_frame, polydata_like, read_polydata,
                     shape_from_polydata, write_polydata, write_pvd)
 
 #: The embedded demo pair (Sunnybrook SC-HF-I-07, slice 3, CC0): end-diastole to end-systole.
@@ -56,8 +56,8 @@ def run_morph(source: Path, target: Path, output: Path, options: dict, progress)
 
 def demo_inputs(folder: Path) -> tuple[Path, Path]:
     """Write the embedded demo contours (every DEMO_STRIDE-th point) into ``folder``."""
-    from .shape import Shape
-    from .vtkio import polydata_from_shape
+    from ..shape import Shape
+    from ..io.vtkio import polydata_from_shape
     case, sl = DEMO_CASE
     base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"
     paths = []
@@ -73,7 +73,7 @@ def demo_inputs(folder: Path) -> tuple[Path, Path]:
 
 def run_demo(folder: Path, options: dict, progress) -> None:
     """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures."""
-    from .pictures import draw_frames, draw_gif, draw_matches
+    from ..io.pictures import draw_frames, draw_gif, draw_matches
     folder.mkdir(parents=True, exist_ok=True)
     source, target = demo_inputs(folder)
     result, S, T = run_morph(source, target, folder / "morph.pvd", options, progress)

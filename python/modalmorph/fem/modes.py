@@ -11,9 +11,9 @@ from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
 from .axial import bar_matrices
-from .errors import ModalMorphError
+from ..errors import ModalMorphError
 from .gaussian import basis_mass, basis_stiffness, gaussian_matrix
-from .materials import Material
+from ..materials import Material
 from .reduced import farthest_point_sample
 
 #: Relative cut-off on the Gaussian-basis mass spectrum: basis directions whose mass is below this
@@ -51,7 +51,7 @@ class Modes:
         Solver, basis size, zero-energy mode count.
     coefficients : (dim m, r) array or None
         Sclaroff element only: every mode in the Gaussian basis (component-major), so that
-        u(X) = sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.reduced`).
+        u(X) = sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.fem.reduced`).
     """
 
     values: np.ndarray

@@ -10,8 +10,8 @@ import typing
 from dataclasses import fields
 from pathlib import Path
 
-from .errors import ModalMorphError
-from .options import CHOICES, DEFAULTS, Options, option_help
+from ..errors import ModalMorphError
+from ..options import CHOICES, DEFAULTS, Options, option_help
 
 #: Flags that do not follow the option's name with dashes.
 _FLAG_NAMES = {"E": "--E", "nu": "--nu", "rho": "--rho", "k": "--k"}

@@ -25,8 +25,8 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from .geometry import fit_similarity
-from .modes import Modes
+from ..geometry import fit_similarity
+from ..fem.modes import Modes
 
 #: Relative eigenvalue gap that separates two blocks of modes (in both spectra).
 BLOCK_GAP = 0.05

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.distance import pdist, squareform
 
-from .materials import Material
+from ..materials import Material
 
 
 def gaussian_matrix(points: np.ndarray, sigma: float) -> np.ndarray:

@@ -27,13 +27,13 @@ from vtkmodules.vtkCommonCore import vtkCommand, vtkOutputWindow
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkPolyData
 from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
-from . import match, morph
-from .errors import ModalMorphError
-from .geometry import point_tree
-from .options import DEFAULTS
-from .results import Match, Morph
-from .shape import Shape
-from .vtkio import add_point_array, morph_frame, polydata_from_shape, polydata_points, shape_from_polydata
+from .. import match, morph
+from ..errors import ModalMorphError
+from ..geometry import point_tree
+from ..options import DEFAULTS
+from ..results import Match, Morph
+from ..shape import Shape
+from ..io.vtkio import add_point_array, morph_frame, polydata_from_shape, polydata_points, shape_from_polydata
 
 _SDDP = vtkStreamingDemandDrivenPipeline
 

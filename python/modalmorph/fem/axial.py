@@ -5,9 +5,9 @@ import numpy as np
 from scipy.sparse import csr_matrix, diags
 from scipy.spatial import Delaunay
 
-from .errors import ModalMorphError
-from .materials import Material
-from .shape import Shape, unique_edges
+from ..errors import ModalMorphError
+from ..materials import Material
+from ..shape import Shape, unique_edges
 
 #: Bar cross-section area in normalised units. It scales K and M alike, so it cancels from the
 #: modes and the (time-normalised) dynamics; it is fixed rather than exposed.

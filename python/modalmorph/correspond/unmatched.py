@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .geometry import Similarity, fit_similarity
+from ..geometry import Similarity, fit_similarity
 
 
 def node_targets(X1: np.ndarray, X2: np.ndarray, target_index: np.ndarray,

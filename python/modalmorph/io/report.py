@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from .results import Morph
+from ..results import Morph
 
 
 def versions() -> dict:
     """Versions of the software that produced a result."""
     out = {"python": platform.python_version(), "numpy": np.__version__, "scipy": scipy.__version__}
-    from . import __version__
+    from .. import __version__
     out["modalmorph"] = __version__
     try:
         from vtkmodules.vtkCommonCore import vtkVersion

@@ -14,10 +14,10 @@ from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkIntArray, vtkPoints, vtkStringArray
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 
-from .errors import ModalMorphError
-from .geometry import nearest_distances, point_tree
-from .results import Morph
-from .shape import Shape, as_shape, infer_dim
+from ..errors import ModalMorphError
+from ..geometry import nearest_distances, point_tree
+from ..results import Morph
+from ..shape import Shape, as_shape, infer_dim
 
 #: File endings :func:`read_polydata` understands.
 READABLE = (".vtp", ".vtk", ".stl", ".ply", ".obj", ".csv", ".txt")

@@ -1,0 +1,1 @@
+"""Stage 3-4: correspondences between two shapes (modal matching, candidate matching at scale, targets of unmatched nodes)."""

@@ -67,7 +67,7 @@ def test_xml_proxies_point_at_the_python_algorithms():
     proxies = _proxies()
     assert set(proxies) == set(PROXY_CLASSES)
     for name, proxy in proxies.items():
-        assert proxy.get("class") == f"modalmorph.filters.{name}"
+        assert proxy.get("class") == f"modalmorph.frontends.filters.{name}"
         assert proxy.get("si_class") == "vtkSIPythonSourceProxy"
         assert proxy.get("label").replace(" ", "") == name  # pvpython's constructor name
         assert [h.get("category") for h in proxy.iter("ShowInMenu")] == ["ModalMorph"]

@@ -5,13 +5,13 @@
   every property calls the algorithm's Set<Name> method. Property defaults must equal the
   engine's (modalmorph.options.DEFAULTS): tests/test_filters_vtk.py checks them, the
   enumerations and the documentation. The value standing for the engine's None ("automatic",
-  "from the preset") is listed in modalmorph.filters.PROPERTIES.
+  "from the preset") is listed in modalmorph.frontends.filters.PROPERTIES.
 -->
 <ServerManagerConfiguration>
   <ProxyGroup name="filters">
 
     <SourceProxy name="ModalMatchFilter" label="Modal Match Filter"
-                 class="modalmorph.filters.ModalMatchFilter" si_class="vtkSIPythonSourceProxy">
+                 class="modalmorph.frontends.filters.ModalMatchFilter" si_class="vtkSIPythonSourceProxy">
       <Documentation short_help="Match the nodes of two shapes by their FEM modes."
                      long_help="Modal matching of a source and a target contour or surface.">
         Builds a finite-element model of each shape (Sclaroff's Gaussian element or linear axial
@@ -228,7 +228,7 @@
     </SourceProxy>
 
     <SourceProxy name="LagrangeMorphFilter" label="Lagrange Morph Filter"
-                 class="modalmorph.filters.LagrangeMorphFilter" si_class="vtkSIPythonSourceProxy">
+                 class="modalmorph.frontends.filters.LagrangeMorphFilter" si_class="vtkSIPythonSourceProxy">
       <Documentation short_help="Morph a source shape into a target by Lagrange's equation."
                      long_help="Physically based transitional shapes from a source to a target.">
         Matches the two shapes by their FEM modes, then pulls every source node towards its

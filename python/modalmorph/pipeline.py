@@ -96,7 +96,7 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
 def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
            plan: Plan) -> tuple[Modes, Optional[tuple]]:
     """The model's modes, and its sparse (K, M) when the bar path keeps only a few modes (the
-    morph then adds the target's residual vector, see :func:`modalmorph.modes.with_residual`)."""
+    morph then adds the target's residual vector, see :func:`modalmorph.fem.modes.with_residual`)."""
     material = opts.material_value
     if opts.element == "sclaroff":
         check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)

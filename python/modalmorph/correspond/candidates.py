@@ -1,6 +1,6 @@
 """Modal matching without an n1 x n2 affinity matrix, for large node sets.
 
-The same aligned features and alternation as :func:`modalmorph.matching.modal_match`, but the
+The same aligned features and alternation as :func:`modalmorph.correspond.matching.modal_match`, but the
 affinity Z is only evaluated on candidate pairs.  Z is the squared feature distance over the mode
 count, so each node's candidates are its nearest partners in feature space.
 
@@ -128,8 +128,8 @@ def sparse_assign(n1: int, n2: int, rows: np.ndarray, cols: np.ndarray, z: np.nd
 def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
                     rule: str = "global", max_affinity: float = 4.0,
                     k: int = CANDIDATES) -> ModalMatch:
-    """:func:`modalmorph.matching.modal_match` on candidate pairs; same parameters, starts
-    (:func:`modalmorph.matching.start_rotations`, the given orientation trusted as there) and
+    """:func:`modalmorph.correspond.matching.modal_match` on candidate pairs; same parameters, starts
+    (:func:`modalmorph.correspond.matching.start_rotations`, the given orientation trusted as there) and
     result type.
 
     Up to :data:`SEED_NODES` nodes per shape the candidates are exact; beyond, the starts run on
@@ -181,7 +181,7 @@ def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
 
 
 def _dense(X1, X2, F1, F2, runs, rule, max_affinity):
-    """:func:`modalmorph.matching.best_alternation` with the dense affinity; (rows, cols, their
+    """:func:`modalmorph.correspond.matching.best_alternation` with the dense affinity; (rows, cols, their
     affinities, row minima of Z, iterations, rule)."""
     Z, rows, cols, _, iteration, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
     return rows, cols, Z[rows, cols], np.min(Z, axis=1), iteration, rule

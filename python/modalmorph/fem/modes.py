@@ -246,7 +246,7 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
 def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",
                 count: int | None = None) -> Modes:
     """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``
-    (:func:`modalmorph.axial.bar_matrices`, then :func:`truss_modes`)."""
+    (:func:`modalmorph.fem.axial.bar_matrices`, then :func:`truss_modes`)."""
     K, M = bar_matrices(points, edges, material, mass)
     modes = truss_modes(points, K, M, count)
     return replace(modes, info=dict(modes.info, bars=int(len(edges))))

@@ -61,7 +61,7 @@ def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
         Gaussian width, same unit.
     coefficients : (dim m,) or (dim m, f) array
         Gaussian-basis coefficients, component-major (all x coefficients, then y, [then z]), as in
-        :func:`modalmorph.modes.gaussian_modes`.
+        :func:`modalmorph.fem.modes.gaussian_modes`.
 
     Returns
     -------

@@ -38,7 +38,7 @@ def run_match(source: Path, target: Path, output: Path, options: dict, progress)
 
 
 def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
-    """One polydata per frame (:func:`modalmorph.vtkio.morph_frame` at each frame time)."""
+    """One polydata per frame (:func:`modalmorph.io.vtkio.morph_frame` at each frame time)."""
     tree = point_tree(target_points)
     return [morph_frame(src_pd, result, t, target_points, tree) for t in result.times]
 

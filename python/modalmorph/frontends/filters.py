@@ -233,7 +233,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
 
     The output's time steps are the engine's frame times (model time units); the shape at a
     requested time is clamped to that range and interpolated linearly between frames; its point
-    and field data are those of the CLI's frames (:func:`modalmorph.vtkio.morph_frame`). The solve
+    and field data are those of the CLI's frames (:func:`modalmorph.io.vtkio.morph_frame`). The solve
     is cached on the inputs' modification times and the properties, so a new time only re-samples
     it.
     """

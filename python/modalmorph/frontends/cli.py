@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..errors import ModalMorphError
 from ..options import CHOICES, DEFAULTS, Options, option_help
+from .labelargs import add_label_options, label_kwargs
 
 #: Flags that do not follow the option's name with dashes.
 _FLAG_NAMES = {"E": "--E", "nu": "--nu", "rho": "--rho", "k": "--k"}
@@ -81,10 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     for name, what, suffix in (("match", "match two shapes' nodes", ".vtp"),
                                ("morph", "transitional shapes from SOURCE to TARGET", ".pvd")):
         p = sub.add_parser(name, help=what, description=what)
-        p.add_argument("source", type=Path, help="source shape (.vtp .vtk .stl .ply .obj .csv .txt)")
+        p.add_argument("source", type=Path, help="source shape (.vtp .vtk .stl .ply .obj .csv .txt) or label "
+                       "image (.nii .nii.gz .nrrd .nhdr .mha .mhd .vti)")
         p.add_argument("target", type=Path, help="target shape, same formats")
         p.add_argument("-o", "--output", type=Path, required=True, help=f"output file ({suffix})")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
+        add_label_options(p)
         add_engine_options(p)
     d = sub.add_parser("demo", help="morph the embedded Sunnybrook LV contours and draw pictures")
     d.add_argument("-o", "--output", type=Path, default=Path("modalmorph-demo"),
@@ -101,9 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         from . import commands
         if args.command == "match":
-            commands.run_match(args.source, args.target, args.output, engine_kwargs(args), progress)
+            commands.run_match(args.source, args.target, args.output, engine_kwargs(args), progress,
+                               label_kwargs(args))
         elif args.command == "morph":
-            commands.run_morph(args.source, args.target, args.output, engine_kwargs(args), progress)
+            commands.run_morph(args.source, args.target, args.output, engine_kwargs(args), progress,
+                               label_kwargs(args))
         else:
             commands.run_demo(args.output, engine_kwargs(args), progress)
     except ModalMorphError as exc:

@@ -19,16 +19,34 @@ DEMO_CASE = ("SC-HF-I-07", 3)
 DEMO_STRIDE = 4
 
 
-def _read_pair(source: Path, target: Path, dim):
-    src_pd, tgt_pd = read_polydata(source), read_polydata(target)
-    return src_pd, tgt_pd, shape_from_polydata(src_pd, dim, "source"), shape_from_polydata(tgt_pd, dim, "target")
+def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
+    """Both inputs as polydata and Shapes; label images are extracted first (their extraction
+    reports are returned too, None for surface files)."""
+    from ..io.labels import is_label_image, surface_from_labels
+    read, infos = [], []
+    for path, name in ((source, "source"), (target, "target")):
+        if is_label_image(path):
+            s = surface_from_labels(path, **(labels or {}))
+            read.append(s.polydata)
+            infos.append(s.info)
+        else:
+            read.append(read_polydata(path))
+            infos.append(None)
+    spaces = {i["space"] for i in infos if i is not None}
+    if len(spaces) > 1:
+        raise ModalMorphError(f"the source and target label images are in different world spaces "
+                              f"({' and '.join(sorted(spaces))}); convert one so both use the same")
+    return (read[0], read[1], shape_from_polydata(read[0], dim, "source"),
+            shape_from_polydata(read[1], dim, "target"), infos)
 
 
-def run_match(source: Path, target: Path, output: Path, options: dict, progress) -> None:
-    """``modalmorph match``: the source with point arrays MatchedTarget and MatchAffinity."""
+def run_match(source: Path, target: Path, output: Path, options: dict, progress,
+              labels: dict | None = None) -> None:
+    """``modalmorph match``: the source with point arrays MatchedTarget and MatchAffinity
+    (``labels``: :func:`modalmorph.io.labels.surface_from_labels` options for label images)."""
     if output.suffix.lower() not in (".vtp", ".vtk"):
         raise ModalMorphError(f"{output}: write the match as .vtp or .vtk")
-    src_pd, _, S, T = _read_pair(source, target, options.get("dim"))
+    src_pd, _, S, T, _ = _read_pair(source, target, options.get("dim"), labels)
     result = match(S, T, progress=progress, **options)
     out = polydata_like(src_pd, S.points)
     add_point_array(out, "MatchedTarget", result.target_index)
@@ -43,14 +61,20 @@ def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
     return [morph_frame(src_pd, result, t, target_points, tree) for t in result.times]
 
 
-def run_morph(source: Path, target: Path, output: Path, options: dict, progress):
-    """``modalmorph morph``: OUT.pvd with one .vtp per frame, and OUT.json with the report."""
+def run_morph(source: Path, target: Path, output: Path, options: dict, progress,
+              labels: dict | None = None):
+    """``modalmorph morph``: OUT.pvd with one .vtp per frame, and OUT.json with the report (with
+    each label image's extraction under ``inputs.source_labels`` / ``inputs.target_labels``)."""
     if output.suffix.lower() != ".pvd":
         raise ModalMorphError(f"{output}: write the morph as a .pvd collection")
-    src_pd, _, S, T = _read_pair(source, target, options.get("dim"))
+    src_pd, _, S, T, infos = _read_pair(source, target, options.get("dim"), labels)
     result = morph(S, T, progress=progress, **options)
     write_pvd(output, morph_frames(src_pd, result, T.points), result.times)
-    write_json(morph_report(result, str(source), str(target), S.n, T.n), output.with_suffix(".json"))
+    report = morph_report(result, str(source), str(target), S.n, T.n)
+    for name, info in zip(("source_labels", "target_labels"), infos):
+        if info is not None:
+            report["inputs"][name] = info
+    write_json(report, output.with_suffix(".json"))
     return result, S, T
 
 

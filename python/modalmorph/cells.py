@@ -1,0 +1,321 @@
+"""Closest points on a shape's cells: polyline segments, triangles, or (without cells) vertices.
+
+Which cells a shape is measured on:
+
+* 2D: the segments of its polylines and polygon sides (:meth:`Shape.edges`). A 2D point list
+  without cells is NOT closed into a polygon in point order (the order of a point list is not
+  known to be the contour's): its vertices are used.
+* 3D: the triangles of its polygons (polygons of more than 3 vertices fanned, see
+  :meth:`Shape.triangles`); a 3D shape with polylines only uses their segments; without cells,
+  its vertices.
+
+scipy has no point-to-segment or point-to-triangle distance, so the exact distances are written
+here, vectorised over (query, candidate cell) pairs.  Candidates come from a k-d tree on the cell
+centroids: a cell whose centroid is at distance ``d`` from the query is at least ``d - r`` from
+it, ``r`` the largest distance of its vertices from its centroid.  A query's k nearest
+centroids are evaluated exactly unless that bound already rules them out; once the best distance
+found is below ``d_k - R`` (``d_k`` the k-th centroid's distance, ``R`` the largest ``r``) no other
+cell can be closer; else the centroids within ``best + R`` (counted by a ball query) are all the
+cells that can be, and they are taken next.  Cells are grouped
+by ``r`` (factors of 2 above twice the median) so a few long cells do not loosen ``R`` for all.
+The result is exact (to rounding).
+"""
+from __future__ import annotations
+
+from typing import NamedTuple, Union
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .errors import ModalMorphError
+from .shape import Shape
+
+#: Nearest centroids tried first per query and radius group, and of those evaluated before the
+#: others are pruned by their bound.
+FIRST_CANDIDATES = 16
+SEED = 4
+#: Queries per vectorised block (bounds the temporary arrays to tens of megabytes).
+BLOCK = 16384
+
+
+class Closest(NamedTuple):
+    """Closest points of query points on a shape's cells.
+
+    Attributes
+    ----------
+    points : (p, dim) float array
+        The closest point on the shape of every query point, in the shape's length unit.
+    cell : (p,) int array
+        Row of :attr:`CellLocator.cells` holding it (a vertex index when the shape has no cells).
+    distance : (p,) float array
+        Distance from the query point to it, in the shape's length unit.
+    """
+
+    points: np.ndarray
+    cell: np.ndarray
+    distance: np.ndarray
+
+
+class CellLocator:
+    """Closest-point queries on one shape's cells (built once, queried many times).
+
+    Parameters
+    ----------
+    shape : Shape or (n, dim) array
+        The shape; an array (or a Shape without cells) is measured on its vertices.
+
+    Attributes
+    ----------
+    kind : str
+        ``"segments"``, ``"triangles"`` or ``"vertices"``.
+    cells : (c, 2|3|1) int array
+        Vertex indices of every cell (segments, triangles, or one vertex per row).
+    points : (n, dim) float array
+        The shape's vertices.
+    """
+
+    def __init__(self, shape: Union[Shape, np.ndarray]) -> None:
+        if not isinstance(shape, Shape):
+            shape = Shape(np.asarray(shape, dtype=np.float64))
+        self.points = np.asarray(shape.points, dtype=np.float64)
+        if self.points.ndim != 2 or self.points.shape[0] == 0:
+            raise ModalMorphError("closest points need a shape with at least one point")
+        self.cells, self.kind = cells_of(shape)
+        if self.kind == "vertices":
+            self._tree = cKDTree(self.points)
+            return
+        corners = self.points[self.cells]                              # (c, k, dim)
+        centroids = corners.mean(axis=1)
+        radius = np.sqrt(np.max(np.sum((corners - centroids[:, None]) ** 2, axis=2), axis=1))
+        # Radius groups: the cells up to twice the median radius, then factors of 2 above it,
+        # largest group first (a query skips a group whose nearest centroid is too far to beat
+        # its best).
+        limit = 2.0 * float(np.median(radius))
+        group = np.zeros(len(radius), dtype=np.int64)
+        big = radius > limit
+        group[big] = 1 + np.floor(np.log2(radius[big] / limit)).astype(np.int64)
+        groups = [np.flatnonzero(group == g) for g in np.unique(group)]
+        groups.sort(key=len, reverse=True)
+        self._groups = [(m, cKDTree(centroids[m]), float(radius[m].max())) for m in groups]
+        self._radius = radius
+        # Per cell, coordinates first: its first vertex a, its sides from a, their Gram entries.
+        corners_t = np.transpose(corners, (2, 1, 0))                   # (dim, 2|3, c)
+        self._a = np.ascontiguousarray(corners_t[:, 0])
+        self._ab = np.ascontiguousarray(corners_t[:, 1] - corners_t[:, 0])
+        if self.kind == "segments":
+            self._gram = (_dot(self._ab, self._ab),)
+        else:
+            self._ac = np.ascontiguousarray(corners_t[:, 2] - corners_t[:, 0])
+            self._gram = (_dot(self._ab, self._ab), _dot(self._ab, self._ac), _dot(self._ac, self._ac))
+
+    def query(self, query: np.ndarray) -> Closest:
+        """Closest points on the cells of every query point.
+
+        Parameters
+        ----------
+        query : (p, dim) float array
+            Query points, in the shape's length unit and dimension.
+
+        Returns
+        -------
+        Closest
+        """
+        q = np.asarray(query, dtype=np.float64)
+        if q.ndim != 2 or q.shape[1] != self.points.shape[1]:
+            raise ModalMorphError(f"query points must be a (p, {self.points.shape[1]}) array, got "
+                                  f"shape {q.shape}")
+        if self.kind == "vertices":
+            dist, idx = self._tree.query(q)
+            return Closest(self.points[idx].copy(), idx.astype(np.int64), dist)
+        out_p = np.empty_like(q)
+        out_c = np.empty(len(q), dtype=np.int64)
+        out_d = np.empty(len(q))
+        for start in range(0, len(q), BLOCK):
+            block = slice(start, start + BLOCK)
+            out_p[block], out_c[block], out_d[block] = self._query_block(q[block])
+        return Closest(out_p, out_c, out_d)
+
+    def _query_block(self, q: np.ndarray) -> tuple:
+        p = len(q)
+        best_d = np.full(p, np.inf)
+        best_c = np.zeros(p, dtype=np.int64)
+        for g, (members, tree, r) in enumerate(self._groups):
+            todo = np.arange(p)
+            if g > 0:
+                todo = todo[tree.query(q, workers=-1)[0] - r < best_d]
+            if not todo.size:
+                continue
+            k = min(FIRST_CANDIDATES, len(members))
+            dk = self._candidates(q, todo, members, tree, k, best_d, best_c, seed=True)
+            # Queries whose k-th centroid is near enough for a farther cell to beat the best: the
+            # centroids within best + r are every cell that can; count them, then take exactly
+            # those (in buckets of similar counts, so each k-d tree query asks for few extra).
+            todo = todo[dk[:, -1] - r < best_d[todo]]
+            if not todo.size:
+                continue
+            need = tree.query_ball_point(q[todo], best_d[todo] + r, return_length=True)
+            need = np.minimum(np.asarray(need, dtype=np.int64), len(members))
+            bucket = np.ceil(np.log2(np.maximum(need, 1))).astype(np.int64)
+            for b in np.unique(bucket):
+                sel = todo[bucket == b]
+                kb = min(int(need[bucket == b].max()), len(members))
+                if kb > k:
+                    self._candidates(q, sel, members, tree, kb, best_d, best_c, seed=False, skip=k)
+        return self._closest(q, best_c), best_c, best_d
+
+    def _candidates(self, q, todo, members, tree, k, best_d, best_c, seed, skip=0) -> np.ndarray:
+        """Evaluate the k nearest centroids of the queries ``todo`` of one radius group, update
+        their best distance and cell in place; returns the centroid distances (t, k).
+
+        ``seed``: evaluate the nearest few unconditionally first (the best is still unknown);
+        ``skip``: the nearest ``skip`` were evaluated before.  The other cells are evaluated only
+        when their own bound (centroid distance - radius) can beat the best.
+        """
+        dk, ik = tree.query(q[todo], k=k, workers=-1)
+        dk, ik = dk.reshape(len(todo), k), ik.reshape(len(todo), k)
+        cand = members[ik]                                             # (t, k) cell indices
+        dist = np.full((len(todo), k), np.inf)
+        bound = best_d[todo]
+        if seed:
+            skip = min(SEED, k)
+            dist[:, :skip] = self._distance(np.repeat(q[todo], skip, axis=0),
+                                            cand[:, :skip].ravel()).reshape(-1, skip)
+            bound = np.minimum(bound, dist[:, :skip].min(axis=1))
+        fresh = dk - self._radius[cand] < bound[:, None]
+        fresh[:, :skip] = False
+        row, col = np.nonzero(fresh)
+        dist[row, col] = self._distance(q[todo[row]], cand[row, col])
+        j = np.argmin(dist, axis=1)
+        d = dist[np.arange(len(todo)), j]
+        better = d < best_d[todo]
+        best_d[todo[better]] = d[better]
+        best_c[todo[better]] = cand[better, j[better]]
+        return dk
+
+    def _closest(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Closest points (m, dim) of q (m, dim) on the cells ``cell`` (m,)."""
+        a, ab = self._a[:, cell], self._ab[:, cell]
+        if self.kind == "segments":
+            t = _segment_parameter(q.T - a, ab, self._gram[0][cell])
+            return (a + t * ab).T
+        ac = self._ac[:, cell]
+        v, w = _triangle_parameters(q.T - a, ab, ac, *(g[cell] for g in self._gram))
+        return (a + v * ab + w * ac).T
+
+    def _distance(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Distances (m,) of q (m, dim) to the cells ``cell`` (m,)."""
+        gap = self._closest(q, cell) - q
+        return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+
+    def weights(self, points: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Barycentric weights (p, 2|3) of points lying on the given cells (rows of :attr:`cells`).
+
+        A point on a segment a-b is ``w0 a + w1 b``; on a triangle ``w0 a + w1 b + w2 c``; the
+        weights are non-negative and sum to 1 (for vertices: one weight, 1).
+        """
+        points = np.asarray(points, dtype=np.float64)
+        if self.kind == "vertices":
+            return np.ones((len(points), 1))
+        cell = np.asarray(cell, dtype=np.int64)
+        a, ab = self._a[:, cell], self._ab[:, cell]
+        if self.kind == "segments":
+            t = _segment_parameter(points.T - a, ab, self._gram[0][cell])
+            return np.column_stack([1.0 - t, t])
+        v, w = _triangle_parameters(points.T - a, ab, self._ac[:, cell], *(g[cell] for g in self._gram))
+        return np.column_stack([1.0 - v - w, v, w])
+
+
+def cells_of(shape: Shape) -> tuple[np.ndarray, str]:
+    """The cells a shape's distances are measured on, and their kind (see the module's text)."""
+    if shape.dim == 3:
+        tris = shape.triangles()
+        if len(tris):
+            return tris, "triangles"
+    edges = shape.edges()
+    if len(edges):
+        return edges, "segments"
+    return np.arange(shape.n, dtype=np.int64)[:, None], "vertices"
+
+
+def closest_points(shape: Union[Shape, np.ndarray], query: np.ndarray) -> Closest:
+    """Closest points of ``query`` (p, dim) on ``shape``'s cells: see :class:`CellLocator`."""
+    return CellLocator(shape).query(query)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot products along the FIRST axis (coordinates first: each a contiguous block)."""
+    out = a[0] * b[0]
+    for i in range(1, len(a)):
+        out += a[i] * b[i]
+    return out
+
+
+def _segment_parameter(aq: np.ndarray, ab: np.ndarray, d00: np.ndarray) -> np.ndarray:
+    """Parameter t in [0, 1] of the point a + t (b - a) of a segment closest to q.
+
+    Coordinates first: ``aq = q - a`` and ``ab = b - a`` are (dim, ...) arrays, ``d00 = ab . ab``;
+    t = 0 on a zero-length segment.
+    """
+    num = _dot(aq, ab)
+    t = np.divide(num, d00, out=np.zeros_like(num), where=d00 > 0)
+    return np.clip(t, 0.0, 1.0, out=t)
+
+
+def closest_on_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Closest points (dim, ...) on segments a-b of points q (coordinates first: (dim, ...))."""
+    ab = b - a
+    return a + _segment_parameter(q - a, ab, _dot(ab, ab)) * ab
+
+
+def _triangle_parameters(aq, ab, ac, d00, d01, d11) -> tuple[np.ndarray, np.ndarray]:
+    """Parameters (v, w) of the point a + v ab + w ac of a triangle closest to q.
+
+    Coordinates first: ``aq = q - a``, ``ab = b - a``, ``ac = c - a`` are (3, ...) arrays, ``d00,
+    d01, d11`` the Gram entries ab.ab, ab.ac, ac.ac.  The closest point is in one of 7 regions
+    (a vertex, a side, the interior), told apart by the signs of the dot products of q - a, q - b,
+    q - c with the sides and of the sub-areas opposite each vertex (Voronoi regions of the
+    triangle's features).  Degenerate triangles (area below 1e-6 of the sides' product) take
+    the closest of their sides.
+    """
+    d1, d2 = _dot(aq, ab), _dot(aq, ac)                   # (q - a) . ab, (q - a) . ac
+    d3, d4 = d1 - d00, d2 - d01                            # (q - b) . ab, (q - b) . ac
+    d5, d6 = d1 - d01, d2 - d11                            # (q - c) . ab, (q - c) . ac
+    va, vb, vc = d3 * d6 - d5 * d4, d5 * d2 - d1 * d6, d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t_ab, t_ac = d1 / (d1 - d3), d2 / (d2 - d6)
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        area = va + vb + vc
+        vi, wi = vb / area, vc / area
+    zero, one = np.zeros_like(d1), np.ones_like(d1)
+    regions = [(d1 <= 0) & (d2 <= 0),                      # vertex a
+               (d3 >= 0) & (d4 <= d3),                      # vertex b
+               (vc <= 0) & (d1 >= 0) & (d3 <= 0),           # side ab
+               (d6 >= 0) & (d5 <= d6),                      # vertex c
+               (vb <= 0) & (d2 >= 0) & (d6 <= 0),           # side ac
+               (va <= 0) & (d4 >= d3) & (d5 >= d6)]         # side bc
+    v = np.select(regions, [zero, one, t_ab, zero, zero, 1.0 - t_bc], vi)
+    w = np.select(regions, [zero, zero, zero, one, t_ac, t_bc], wi)
+    # Near zero area the sub-area signs are rounding noise: take the sides' closest point.
+    bad = ~(area > 1e-12 * d00 * d11) | ~(np.isfinite(v) & np.isfinite(w))
+    if bad.any():
+        v[bad], w[bad] = _degenerate_parameters(aq[:, bad], ab[:, bad], ac[:, bad])
+    return v, w
+
+
+def _degenerate_parameters(aq, ab, ac) -> tuple[np.ndarray, np.ndarray]:
+    """(v, w) of the closest point on the sides of (near) zero-area triangles."""
+    bc = ac - ab
+    t = [_segment_parameter(aq, ab, _dot(ab, ab)), _segment_parameter(aq, ac, _dot(ac, ac)),
+         _segment_parameter(aq - ab, bc, _dot(bc, bc))]
+    vs = [t[0], np.zeros_like(t[1]), 1.0 - t[2]]
+    ws = [np.zeros_like(t[0]), t[1], t[2]]
+    gaps = [_dot(g, g) for g in (v * ab + w * ac - aq for v, w in zip(vs, ws))]
+    k = np.argmin(np.stack(gaps), axis=0)
+    return np.choose(k, vs), np.choose(k, ws)
+
+
+def closest_on_triangles(q: np.ndarray, a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """Closest points (3, ...) on triangles a, b, c of points q (coordinates first: (3, ...))."""
+    ab, ac = b - a, c - a
+    v, w = _triangle_parameters(q - a, ab, ac, _dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+    return a + v * ab + w * ac

@@ -7,7 +7,7 @@ from scipy.spatial import Delaunay
 from modalmorph.fem import modes as modes_mod
 from modalmorph.fem.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
 from modalmorph.materials import Material
-from modalmorph.fem.modes import axial_modes
+from modalmorph.fem.modes import truss_modes
 from modalmorph.shape import Shape, unique_edges
 
 MAT = Material(E=5.0, nu=0.3, rho=2.0)
@@ -75,12 +75,12 @@ def test_hinge_edges_join_opposite_vertices():
 def test_sparse_shift_invert_matches_dense(monkeypatch, surface_pair):
     S = surface_pair.source
     edges = bar_edges(S)
-    dense = axial_modes(S.points, edges, MAT, count=20)
+    K, M = bar_matrices(S.points, edges, MAT, "consistent")
+    dense = truss_modes(S.points, K, M, count=20)
     monkeypatch.setattr(modes_mod, "DENSE_DOF_LIMIT", 10)
-    sparse = axial_modes(S.points, edges, MAT, count=20)
+    sparse = truss_modes(S.points, K, M, count=20)
     assert sparse.info["solver"].startswith("sparse")
     np.testing.assert_allclose(sparse.values[6:], dense.values[6:], rtol=1e-8)
-    K, M = bar_matrices(S.points, edges, MAT, "consistent")
     phi = sparse.matrix()
     np.testing.assert_allclose(phi.T @ (M @ phi), np.eye(20), atol=1e-8)
     assert sparse.rigid.sum() == 6

@@ -1,4 +1,4 @@
-"""Sclaroff element: closed forms against numerical quadrature, symmetry, definiteness."""
+"""Sclaroff element: closed forms against numerical quadrature entry by entry, nodal matrices."""
 import numpy as np
 import pytest
 
@@ -39,17 +39,45 @@ def _energy_by_quadrature(points, sigma, coeffs, material, n_per_axis):
     return energy.sum() * cell, mass.sum() * cell
 
 
-@pytest.mark.parametrize("dim, n_per_axis", [(2, 301), (3, 71)])
-def test_closed_forms_match_quadrature(dim, n_per_axis):
+def _matrices_by_quadrature(points, sigma, material, n_per_axis, chunk=20000):
+    """Every entry of the basis stiffness and mass by trapezoidal quadrature on a wide grid.
+
+    Independent of the closed forms' constants: the energy density is written with Lame's
+    constants, lambda (tr eps)^2 + 2 mu eps:eps (plane strain in 2D), not with alpha, beta, xi.
+    Basis function (a, k) is e_a g_k; rows and columns component-major as in ``basis_stiffness``.
+    """
+    m, dim = points.shape
+    E, nu = material.E, material.nu
+    lame, mu = E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+    X, cell = _grid(points, sigma, n_per_axis)
+    K = np.zeros((dim * m, dim * m))
+    M = np.zeros((m, m))
+    for start in range(0, len(X), chunk):
+        diff = X[start:start + chunk, None, :] - points[None, :, :]
+        g = np.exp(-np.sum(diff ** 2, axis=-1) / (2 * sigma ** 2))          # (q, m)
+        grad = -diff / sigma ** 2 * g[:, :, None]                          # (q, m, dim)
+        # strain of e_a g_k: eps_bc = (delta_ab d_c g_k + delta_ac d_b g_k) / 2
+        eye = np.eye(dim)
+        eps = 0.5 * (np.einsum("ab,qkc->qakbc", eye, grad) + np.einsum("ac,qkb->qakbc", eye, grad))
+        eps = eps.reshape(len(g), dim * m, dim, dim)
+        trace = np.einsum("qibb->qi", eps)
+        K += cell * (lame * trace.T @ trace + 2 * mu * np.einsum("qibc,qjbc->ij", eps, eps))
+        M += cell * material.rho * g.T @ g
+    return K, M
+
+
+@pytest.mark.parametrize("dim, n_per_axis", [(2, 301), (3, 61)])
+def test_closed_forms_match_quadrature_entry_by_entry(dim, n_per_axis):
+    """Every entry of Ks and Ms (not one quadratic form): a wrong constant, sign or exponent in
+    any block, or a transposed off-diagonal block, shows."""
     rng = np.random.default_rng(dim)
     pts = rng.normal(size=(5 if dim == 2 else 4, dim))
     sigma = 0.8
-    c = rng.normal(size=dim * pts.shape[0])
-    e_quad, m_quad = _energy_by_quadrature(pts, sigma, c, MAT, n_per_axis)
+    K_quad, M_quad = _matrices_by_quadrature(pts, sigma, MAT, n_per_axis)
     Ks = basis_stiffness(pts, sigma, MAT)
-    Ms = np.kron(np.eye(dim), basis_mass(pts, sigma, MAT))
-    assert c @ Ks @ c == pytest.approx(e_quad, rel=1e-6)
-    assert c @ Ms @ c == pytest.approx(m_quad, rel=1e-6)
+    Ms = basis_mass(pts, sigma, MAT)
+    np.testing.assert_allclose(Ks, K_quad, rtol=1e-6, atol=1e-8 * np.abs(K_quad).max())
+    np.testing.assert_allclose(Ms, M_quad, rtol=1e-6, atol=1e-8 * np.abs(M_quad).max())
 
 
 def test_a_misprinted_3d_constant_would_fail_quadrature():
@@ -70,13 +98,23 @@ def test_a_misprinted_3d_constant_would_fail_quadrature():
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_nodal_matrices_symmetric_and_definite(dim):
+def test_nodal_matrices_are_the_basis_matrices_in_nodal_values(dim):
+    """M = A Ms A and K = A Ks A with A = G^-1: for nodal values U = G c of any field the nodal
+    quadratic forms equal the basis ones (a transposed or missing solve with G fails this)."""
     rng = np.random.default_rng(10 + dim)
     pts = rng.uniform(size=(8, dim)) * 3
-    M, K = nodal_matrices(pts, 0.6, MAT)
-    assert np.allclose(M, M.T) and np.allclose(K, K.T)
+    sigma = 0.6
+    M, K = nodal_matrices(pts, sigma, MAT)
+    G = gaussian_matrix(pts, sigma)
+    Ms = np.kron(np.eye(dim), basis_mass(pts, sigma, MAT))
+    Ks = basis_stiffness(pts, sigma, MAT)
+    for _ in range(3):
+        c = rng.normal(size=dim * len(pts))
+        d = rng.normal(size=dim * len(pts))
+        U, V = np.kron(np.eye(dim), G) @ c, np.kron(np.eye(dim), G) @ d
+        assert U @ M @ V == pytest.approx(c @ Ms @ d, rel=1e-8, abs=1e-10 * abs(c @ Ms @ c))
+        assert U @ K @ V == pytest.approx(c @ Ks @ d, rel=1e-8, abs=1e-10 * abs(c @ Ks @ c))
     assert np.linalg.eigvalsh(M).min() > 0
-    assert np.linalg.eigvalsh(K).min() > -1e-9 * np.abs(K).max()
 
 
 def test_gaussian_matrix_is_one_on_diagonal_and_decays():

@@ -1,42 +1,97 @@
-"""Modes: generalized eigenproblem residual, M-orthonormality, order, rigid-mode detection."""
+"""Modes: generalized eigenproblem residual, M-orthonormality, order, exact rigid modes."""
 import numpy as np
 import pytest
 
+from pathlib import Path
+
+from scipy.linalg import eigh, null_space
+
+import modalmorph as mm
 from modalmorph.fem.gaussian import nodal_matrices
+from modalmorph.fem.modes import gaussian_modes, literal_gaussian_modes, zero_rounding
+from modalmorph.fem.rigid import rigid_basis, rigid_fields
 from modalmorph.geometry import frame_of, mean_spacing
+from modalmorph.io.vtkio import read_polydata, shape_from_polydata
 from modalmorph.materials import Material
-from modalmorph.fem.modes import gaussian_modes
 
 MAT = Material(E=2.0, nu=0.35, rho=1.5)
 
 
+def _sunnybrook_lv():
+    path = (Path(mm.__file__).parent / "data" / "sunnybrook" / "SC-HF-I-07" / "2d" / "slice03_ED.vtp")
+    return shape_from_polydata(read_polydata(path)).points[::4]
+
+
 @pytest.mark.parametrize("dim", [2, 3])
-def test_gaussian_modes_solve_the_nodal_problem(dim):
+def test_gaussian_elastic_modes_solve_the_nodal_problem_without_rigid_part(dim):
+    """Independent route: the nodal matrices M = A Ms A, K = A Ks A (formed with G^-1 on a small,
+    well-conditioned node set) restricted to the nodal fields Euclidean-orthogonal to the rigid
+    ones give the same eigenvalues, and the modes are M-orthonormal with the Lagrange residual of
+    the constraint in the rigid fields only."""
     rng = np.random.default_rng(dim)
     X = rng.uniform(size=(12, dim)) * 2.0
     sigma = 0.5
     modes = gaussian_modes(X, sigma, MAT)
-    M, K = nodal_matrices(X, sigma, MAT)
-    # nodal_matrices uses component-major dof; modes are (n, dim, r)
-    phi = modes.vectors.transpose(1, 0, 2).reshape(dim * len(X), -1)
+    assert modes.info["basis_kept"] == len(X)            # nothing truncated: the full problem
+    M, K = nodal_matrices(X, sigma, MAT)                 # component-major dof
+    cm = lambda V: V.reshape(len(X), dim, -1).transpose(1, 0, 2).reshape(dim * len(X), -1)
+    R = cm(rigid_fields(X))
+    P = null_space(R.T)
+    expected = eigh(P.T @ K @ P, P.T @ M @ P, eigvals_only=True)
+    n_r = R.shape[1]
+    np.testing.assert_allclose(modes.values[:n_r], 0.0, atol=0.0)
+    np.testing.assert_allclose(modes.values[n_r:], expected, rtol=1e-7)
+    phi = cm(modes.vectors[:, :, n_r:])
     np.testing.assert_allclose(phi.T @ M @ phi, np.eye(phi.shape[1]), atol=1e-7)
-    np.testing.assert_allclose(K @ phi, M @ phi * modes.values, atol=1e-6 * np.abs(K).max())
+    np.testing.assert_allclose(R.T @ phi, 0.0, atol=1e-10)
+    residual = K @ phi - M @ phi * modes.values[n_r:]
+    np.testing.assert_allclose(P.T @ residual, 0.0, atol=1e-6 * np.abs(K).max())
     assert np.all(np.diff(modes.values) >= 0)
 
 
-@pytest.mark.parametrize("which, rigid", [("contour", 3), ("surface", 6)])
-def test_gaussian_low_modes_are_near_rigid_but_not_zero(which, rigid, contour_pair, surface_pair):
-    """Rigid motions come out as low, positive-energy, near-rigid modes (the 2D in-plane rotation
-    mixes with deformation: its rigid share is only about 0.4)."""
-    shape = (contour_pair if which == "contour" else surface_pair).source
-    f = frame_of(shape.points)
-    X = f.apply(shape.points)
+@pytest.mark.parametrize("which", ["contour", "surface", "sunnybrook"])
+def test_gaussian_rigid_modes_are_exact(which, contour_pair, surface_pair):
+    """The first 3 (2D) or 6 (3D) modes are exactly rigid with eigenvalue exactly 0; every elastic
+    mode has positive energy and no rigid share; a rigid nodal motion has no elastic coordinate."""
+    P = {"contour": lambda: contour_pair.source.points, "surface": lambda: surface_pair.source.points,
+         "sunnybrook": _sunnybrook_lv}[which]()
+    X = frame_of(P).apply(P)
     modes = gaussian_modes(X, 3 * mean_spacing(X), MAT)
-    assert modes.rigid.sum() == rigid
-    assert np.all(modes.values > 0)
-    shares = np.sort(modes.rigid_fraction[modes.rigid])
-    assert np.all(shares[-(rigid - 1):] > 0.8) and shares[0] > 0.3
-    assert np.all(modes.rigid_fraction[modes.elastic[:20]] < 0.5)
+    n_r = 3 if X.shape[1] == 2 else 6
+    assert np.flatnonzero(modes.rigid).tolist() == list(range(n_r))
+    assert np.all(modes.values[:n_r] == 0.0) and np.all(modes.values[n_r:] > 0)
+    np.testing.assert_allclose(modes.rigid_fraction[:n_r], 1.0, rtol=1e-12)
+    assert modes.rigid_fraction[n_r:].max() < 1e-20
+    phi = modes.matrix()
+    rigid_motion = rigid_basis(X, X.mean(axis=0)) @ np.arange(1.0, n_r + 1)
+    x = np.linalg.lstsq(phi, rigid_motion, rcond=None)[0]
+    assert np.abs(x[n_r:]).max() < 1e-9 * np.abs(x[:n_r]).max()
+    np.testing.assert_allclose(phi @ x, rigid_motion, atol=1e-10 * np.abs(rigid_motion).max())
+
+
+@pytest.mark.parametrize("which", ["contour", "sunnybrook"])
+def test_literal_gaussian_element_has_no_rigid_mode(which, contour_pair):
+    """Why the engine adds the rigid part: the element as published has no zero-energy mode
+    (its lowest eigenvalues are 0.3-0.7 of the first mode classed elastic) and on a contour a
+    translation is spread over several modes, one of which is classed elastic."""
+    P = contour_pair.source.points if which == "contour" else _sunnybrook_lv()
+    X = frame_of(P).apply(P)
+    modes = literal_gaussian_modes(X, 3 * mean_spacing(X), MAT)
+    assert modes.info["zero_energy_modes"] == 0
+    w1 = modes.values[modes.elastic[0]]
+    assert 0.2 < modes.values[0] / w1 < 0.8
+    R = rigid_basis(X, X.mean(axis=0))
+    R /= np.linalg.norm(R, axis=0)
+    F = modes.matrix()[:, :10]
+    share = (R.T @ (F / np.linalg.norm(F, axis=0))) ** 2     # (rigid field, mode)
+    assert share[:2].max() < 0.95                            # no mode is a pure translation
+    assert share[:2][:, modes.elastic[:5]].max() > 0.05      # and an "elastic" one carries some
+
+
+def test_negative_eigenvalues_are_refused_and_rounding_is_zeroed():
+    assert zero_rounding(np.array([-1e-12, 2e-11, 1.0, 5.0])).tolist() == [0.0, 0.0, 1.0, 5.0]
+    with pytest.raises(mm.ModalMorphError, match="negative-energy mode"):
+        zero_rounding(np.array([-1e-6, 1.0]))
 
 
 def test_ill_conditioned_sigma_is_handled_without_inverse(contour_pair):

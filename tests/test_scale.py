@@ -64,8 +64,16 @@ def test_interpolation_reproduces_the_modes_at_the_nodes(pair):
     X = frame_of(pair.source.points).apply(pair.source.points)[farthest_point_sample(pair.source.points, 80)]
     sigma = 3.0 * 0.2
     modes = gaussian_modes(X, sigma, MAT)
-    U = interpolate(X, X, sigma, modes.coefficients[:, :10])
+    U = interpolate(X, X, sigma, modes.coefficients[:, :10], modes.rigid_coefficients[:, :10])
     np.testing.assert_allclose(U, modes.vectors[:, :, :10], atol=1e-8 * np.abs(modes.vectors).max())
+    # Off the nodes the rigid modes stay rigid: every point moves with the rigid field of the nodes.
+    Y = X[:20] * 1.3 + 0.1
+    for j in np.flatnonzero(modes.rigid):
+        V = interpolate(Y, X, sigma, modes.coefficients[:, j], modes.rigid_coefficients[:, j])
+        shift = V - V.mean(axis=0)
+        W = np.linalg.lstsq(Y - Y.mean(axis=0), shift, rcond=None)[0]   # an infinitesimal rotation
+        np.testing.assert_allclose(shift, (Y - Y.mean(axis=0)) @ W, atol=1e-12 * np.abs(V).max())
+        np.testing.assert_allclose(W + W.T, 0.0, atol=1e-10 * np.abs(W).max() + 1e-14)
 
 
 def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_morph):

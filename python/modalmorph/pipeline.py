@@ -275,9 +275,10 @@ def _carry_vertices(models: _Models, r: int, x: np.ndarray, d: np.ndarray) -> tu
     the model's modal coordinates x (F, r) and modal target d (r,) mapped to Gaussian coefficients
     and interpolated by the element, u(X) = g(X)^T c, in the source's unit."""
     full = models.frame1.apply(models.source.points)
-    coeffs = models.modes1.coefficients[:, :r]
+    weights = np.column_stack([x.T, d])
     # One interpolation for every frame and the target: the vertex-by-node Gaussians once.
-    U = interpolate(full, models.X1, models.sigma, coeffs @ np.column_stack([x.T, d]))  # (n, dim, F+1)
+    U = interpolate(full, models.X1, models.sigma, models.modes1.coefficients[:, :r] @ weights,
+                    models.modes1.rigid_coefficients[:, :r] @ weights)          # (n, dim, F+1)
     frames = models.frame1.undo(full[None] + np.transpose(U[:, :, :-1], (2, 0, 1)))
     targets = models.frame1.undo(full + U[:, :, -1])
     return frames, targets

@@ -5,16 +5,16 @@ from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import eigh
+from scipy.linalg import eigh, null_space, solve_triangular
 from scipy.sparse import coo_matrix, csc_matrix, csr_matrix, identity, kron
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
 
-from .axial import bar_matrices
 from ..errors import ModalMorphError
 from .gaussian import basis_mass, basis_stiffness, gaussian_matrix
 from ..materials import Material
 from .reduced import farthest_point_sample
+from .rigid import rigid_basis, rigid_fields
 
 #: Relative cut-off on the Gaussian-basis mass spectrum: basis directions whose mass is below this
 #: fraction of the largest carry fields that double precision cannot resolve, and are dropped.
@@ -46,12 +46,17 @@ class Modes:
     rigid_fraction : (r,) array
         Share of each mode's nodal displacement (Euclidean) lying in the rigid-body fields.
     rigid : (r,) bool array
-        The (near-)rigid modes, read from the spectrum (see :func:`classify_rigid`).
+        The rigid-body modes: exact by construction for Sclaroff's element (see
+        :func:`gaussian_modes`), read from the spectrum for the bar truss (see
+        :func:`classify_rigid`).
     info : dict
         Solver, basis size, zero-energy mode count.
     coefficients : (dim m, r) array or None
-        Sclaroff element only: every mode in the Gaussian basis (component-major), so that
-        u(X) = sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.fem.reduced`).
+        Sclaroff element only: the Gaussian part of every mode (component-major), so that
+        u(X) = r(X) + sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.fem.reduced`).
+    rigid_coefficients : (3 or 6, r) array or None
+        Sclaroff element only: the rigid part r(X) of every mode over :func:`rigid_basis` about the
+        nodes' centroid (non-zero for the rigid modes only).
     """
 
     values: np.ndarray
@@ -60,6 +65,7 @@ class Modes:
     rigid: np.ndarray
     info: dict = field(default_factory=dict)
     coefficients: Optional[np.ndarray] = None
+    rigid_coefficients: Optional[np.ndarray] = None
 
     @property
     def count(self) -> int:
@@ -78,26 +84,15 @@ class Modes:
         return self.vectors[:, :, :r].reshape(n * dim, r)
 
 
-def rigid_fields(points: np.ndarray) -> np.ndarray:
-    """Orthonormal basis (n dim, 3 or 6) of rigid translations and small rotations, node-major."""
-    n, dim = points.shape
-    c = points - points.mean(axis=0)
-    fields = [np.tile(np.eye(dim)[a], n) for a in range(dim)]
-    if dim == 2:
-        fields.append(np.column_stack([-c[:, 1], c[:, 0]]).ravel())
-    else:
-        for axis in np.eye(3):
-            fields.append(np.cross(axis, c).ravel())
-    q, _ = np.linalg.qr(np.column_stack(fields))
-    return q
-
-
 def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rigid share of each mode and which modes count as rigid.
 
     The rigid modes are the 3 (2D) or 6 (3D) modes, among the lowest twice as many, with the largest
-    rigid share.  Exact zero eigenvalues are not assumed: the Gaussian element's near-rigid modes
-    have small positive energy, and in 2D its in-plane rotation mixes with deformation.
+    rigid share (the Euclidean share of the mode's nodal displacement in :func:`rigid_fields`).
+    Used for the bar truss, whose rigid motions are exact zero-energy modes but come out of the
+    eigensolver mixed among themselves with eigenvalues at rounding level.  (Sclaroff's element
+    has its rigid modes by construction, see :func:`gaussian_modes`; the literal element, without
+    them, has no zero-energy mode at all: :func:`literal_gaussian_modes`.)
     """
     n, dim, r = vectors.shape
     q = rigid_fields(points)
@@ -111,49 +106,148 @@ def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) 
     return frac, rigid
 
 
-def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: dict,
-            coefficients: Optional[np.ndarray] = None) -> Modes:
+#: Eigenvalues within this fraction of the largest of zero are rounding of zero-energy modes and
+#: are set to exactly 0; a more negative one means the stiffness is not positive semi-definite
+#: and is refused (:func:`zero_rounding`).
+ZERO_RTOL = 1e-9
+
+
+def zero_rounding(values: np.ndarray) -> np.ndarray:
+    """Eigenvalues with the rounding of zero-energy modes (|lambda| <= :data:`ZERO_RTOL` x the
+    largest) set to exactly 0.
+
+    Raises
+    ------
+    ModalMorphError
+        If an eigenvalue is more negative than that: the model would have a mode of negative
+        energy, which grows without bound under the dynamics.
+    """
+    scale = max(float(np.abs(values).max()), np.finfo(float).tiny)
+    if np.any(values < -ZERO_RTOL * scale):
+        raise ModalMorphError(f"the model has a negative-energy mode (eigenvalue {values.min():.3g} "
+                              f"against a largest {scale:.3g}); the stiffness is not positive "
+                              "semi-definite (check for near-duplicate points or change sigma)")
+    return np.where(np.abs(values) <= ZERO_RTOL * scale, 0.0, values)
+
+
+def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: dict) -> Modes:
     order = np.argsort(values, kind="stable")
     values, vectors = values[order], vectors[:, :, order]
-    if coefficients is not None:
-        coefficients = coefficients[:, order]
     if not (np.all(np.isfinite(values)) and np.all(np.isfinite(vectors))):
         raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
                               "(check for near-duplicate points or change sigma)")
-    scale = max(float(np.abs(values).max()), np.finfo(float).tiny)
-    values = np.where(np.abs(values) < 1e-12 * scale, 0.0, values)
+    values = zero_rounding(values)
     frac, rigid = classify_rigid(points, values, vectors)
-    info = dict(info, zero_energy_modes=int(np.count_nonzero(values <= 1e-9 * scale)),
+    info = dict(info, zero_energy_modes=int(np.count_nonzero(values == 0.0)),
                 rigid_modes=np.flatnonzero(rigid).tolist())
-    return Modes(values=values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info,
-                 coefficients=coefficients)
+    return Modes(values=values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info)
 
 
-def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Modes:
-    """Modes of Sclaroff's element, solved in the Gaussian basis and mapped back (Phi = G Psi).
-
-    The basis mass Ms is diagonalised and its unresolvable directions (mass below
-    :data:`MASS_RCOND` of the largest) are dropped: a Rayleigh-Ritz reduction onto the fields the
-    element can represent in double precision.  The remaining problem is a standard symmetric one,
-    so neither G^-1 nor Ms^-1 is ever formed.  The model has dim x (kept basis size) modes.
-    """
+def _basis_reduction(points: np.ndarray, sigma: float, material: Material) -> tuple[np.ndarray, np.ndarray]:
+    """B (dim m, dim r0): the Ms-orthonormal Ritz basis of the resolvable Gaussian fields, one block
+    per component (columns of Ms's eigenvectors with mass above :data:`MASS_RCOND` of the largest,
+    over the square root of that mass), and the projected stiffness B^T Ks B, symmetrised."""
     m, dim = points.shape
     w, V = eigh(basis_mass(points, sigma, material))
     keep = w > MASS_RCOND * w.max()
     T = V[:, keep] / np.sqrt(w[keep])
     r0 = T.shape[1]
-    Ks = basis_stiffness(points, sigma, material)
     B = np.zeros((dim * m, dim * r0))
     for a in range(dim):
         B[a * m:(a + 1) * m, a * r0:(a + 1) * r0] = T
-    A = B.T @ Ks @ B
-    values, Y = eigh((A + A.T) / 2.0)
-    coeffs = B @ Y                                   # Gaussian-basis coefficients, component-major
+    A = B.T @ basis_stiffness(points, sigma, material) @ B
+    return B, (A + A.T) / 2.0
+
+
+def _nodal(G: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
+    """Nodal displacements (m, dim, r) U = G c of component-major Gaussian coefficients."""
+    m = G.shape[0]
+    dim = coeffs.shape[0] // m
+    return np.stack([G @ coeffs[a * m:(a + 1) * m] for a in range(dim)], axis=1)
+
+
+def rigid_mass(points: np.ndarray, sigma: float, material: Material) -> float:
+    """Mass per node of the rigid part, m_node = rho (pi sigma^2)^(n/2) (kg for unit lengths): the
+    mass of one basis function, Ms_kk.  The rigid modes are M-normalised with this lumped nodal
+    mass; it only scales their modal coordinates, which no output depends on (their eigenvalue is
+    0, and the modal target is fitted to the same vectors)."""
+    return float(material.rho * (np.pi * sigma * sigma) ** (points.shape[1] / 2.0))
+
+
+def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Modes:
+    """Modes of Sclaroff's element with exact rigid-body modes.
+
+    A nodal displacement is split U = R a + U_e: its rigid part (translation and infinitesimal
+    rotation about the nodes' centroid, R = :func:`rigid_basis`) and an elastic part with no rigid
+    component, R^T U_e = 0 (the Euclidean projection, i.e. equal nodal weights).  The elastic part
+    is Sclaroff's Gaussian field, U_e = G c, u_e(X) = sum_k c_k g_k(X); the displacement field is
+    u(X) = r(X) + u_e(X).  A rigid field has no strain, so the strain energy is c^T Ks c: every
+    rigid motion is an exact zero-energy mode, and an elastic mode has no rigid share.  The mass is
+    m_node |a|^2 + c^T Ms c: the rigid part's inertia lumped at the nodes (:func:`rigid_mass`),
+    the elastic part's the element's own; the inertial coupling of the two parts is not modelled
+    (it would be infinite for the whole-space Gaussian element, whose mass integral of a
+    translation diverges).
+
+    The Gaussian part is solved as before in the basis: Ms is diagonalised and its unresolvable
+    directions (mass below :data:`MASS_RCOND` of the largest) are dropped (a Rayleigh-Ritz
+    reduction onto the fields double precision resolves; neither G^-1 nor Ms^-1 is formed), then
+    restricted to the null space of R^T G B.  Modes: the 3 (2D) or 6 (3D) rigid ones first,
+    eigenvalue exactly 0, nodal vectors :func:`rigid_fields` over sqrt(m_node); then the elastic
+    ones, Phi = G c, ascending, Ms-orthonormal.  Without the rigid part (the element as published,
+    :func:`literal_gaussian_modes`) no mode is rigid and the lowest ones mix rigid motion and
+    deformation (``bench/bench_rigid.py``).
+    """
+    m, dim = points.shape
+    B, A = _basis_reduction(points, sigma, material)
+    centre = points.mean(axis=0)
+    R = rigid_basis(points, centre)                           # node-major (m dim, n_r)
+    R_cm = R.reshape(m, dim, -1).transpose(1, 0, 2).reshape(dim * m, -1)   # component-major
+    # Elastic directions: Gaussian fields whose nodal values G c have no rigid part, R^T G c = 0.
     G = gaussian_matrix(points, sigma)
-    vectors = np.stack([G @ coeffs[a * m:(a + 1) * m] for a in range(dim)], axis=1)
-    return _finish(points, values, vectors,
-                   dict(solver="dense eigh in the Gaussian basis", basis_size=m, basis_kept=int(r0)),
-                   coefficients=coeffs)
+    Nul = null_space(np.concatenate([R_cm[a * m:(a + 1) * m].T @ G for a in range(dim)], axis=1) @ B)
+    values, Y = eigh(Nul.T @ A @ Nul)
+    values = zero_rounding(values)
+    coeffs = B @ (Nul @ Y)
+    elastic = _nodal(G, coeffs)
+    n_r = R.shape[1]
+    Q, tri = np.linalg.qr(R)
+    mass = rigid_mass(points, sigma, material)
+    rigid_vectors = (Q / np.sqrt(mass)).reshape(m, dim, n_r)
+    rigid_coeffs = np.zeros((n_r, n_r + values.size))
+    rigid_coeffs[:, :n_r] = solve_triangular(tri, np.eye(n_r)) / np.sqrt(mass)
+    vectors = np.concatenate([rigid_vectors, elastic], axis=2)
+    all_values = np.concatenate([np.zeros(n_r), values])
+    if not (np.all(np.isfinite(all_values)) and np.all(np.isfinite(vectors))):
+        raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
+                              "(check for near-duplicate points or change sigma)")
+    frac, _ = classify_rigid(points, all_values, vectors)
+    rigid = np.arange(all_values.size) < n_r
+    info = dict(solver="dense eigh in the Gaussian basis, exact rigid modes", basis_size=m,
+                basis_kept=int(B.shape[1] // dim), zero_energy_modes=n_r,
+                rigid_modes=list(range(n_r)))
+    return Modes(values=all_values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info,
+                 coefficients=np.concatenate([np.zeros((dim * m, n_r)), coeffs], axis=1),
+                 rigid_coefficients=rigid_coeffs)
+
+
+def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Modes:
+    """Modes of Sclaroff's element as published (no rigid part), for comparison only.
+
+    Same basis reduction as :func:`gaussian_modes` without the rigid modes and the constraint
+    on the elastic part; the "rigid" modes are then read from the spectrum (:func:`classify_rigid`).
+    Measured on the test shapes: no zero eigenvalue (the lowest are 0.3-0.7 x the first mode
+    classed elastic), a translation split over two modes (39 % / 55 % of their displacement on a
+    contour), the 2D rotation mode 84-97 % rigid.  The engine does not use it
+    (``bench/bench_rigid.py`` compares the two).
+    """
+    B, A = _basis_reduction(points, sigma, material)
+    values, Y = eigh(A)
+    coeffs = B @ Y
+    modes = _finish(points, values, _nodal(gaussian_matrix(points, sigma), coeffs),
+                    dict(solver="dense eigh in the Gaussian basis (literal element)",
+                         basis_size=points.shape[0], basis_kept=int(B.shape[1] // points.shape[1])))
+    order = np.argsort(values, kind="stable")
+    return replace(modes, coefficients=coeffs[:, order])
 
 
 def pu_weights(points: np.ndarray, nodes: int = RITZ_NODES, radius: float = RITZ_RADIUS) -> csr_matrix:
@@ -241,15 +335,6 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
         raise ModalMorphError("the mass matrix is not positive definite on the modes found (a Ritz "
                               "basis with too few vertices per node is nearly dependent)")
     return values, vecs / np.sqrt(norms)
-
-
-def axial_modes(points: np.ndarray, edges: np.ndarray, material: Material, mass: str = "consistent",
-                count: int | None = None) -> Modes:
-    """The lowest ``count`` modes (all when None) of a truss of bars along ``edges``
-    (:func:`modalmorph.fem.axial.bar_matrices`, then :func:`truss_modes`)."""
-    K, M = bar_matrices(points, edges, material, mass)
-    modes = truss_modes(points, K, M, count)
-    return replace(modes, info=dict(modes.info, bars=int(len(edges))))
 
 
 def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:

@@ -2,15 +2,21 @@
 every original vertex carried along by the element's own interpolation functions.
 
 The isoparametric Gaussian element interpolates displacement anywhere in space,
-u(X) = sum_k c_k g_k(X) with g_k(X) = exp(-|X - X_k|^2 / (2 sigma^2)), so once the model's modal
-coordinates x(t) are known on the m nodes, the coefficients c(t) = Psi x(t) (Psi the modes in the
-Gaussian basis) give the displacement of any vertex X as g(X)^T c(t): no extra warping model.
+u(X) = r(X) + sum_k c_k g_k(X) with g_k(X) = exp(-|X - X_k|^2 / (2 sigma^2)) and r a rigid motion
+(see :func:`modalmorph.fem.modes.gaussian_modes`), so once the model's modal coordinates x(t) are
+known on the m nodes, the coefficients c(t) = Psi x(t) and a(t) = Psi_r x(t) (the modes' Gaussian
+and rigid parts) give the displacement of any vertex X as g(X)^T c(t) + R(X) a(t): no extra
+warping model.
 """
 from __future__ import annotations
+
+from typing import Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
+
+from .rigid import rigid_basis
 
 #: Rows of the vertex-by-node Gaussian matrix evaluated at once (bounds the scratch memory to
 #: about CHUNK_ROWS x m x 8 bytes, 64 MB for m = 1000).
@@ -48,8 +54,8 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
 
 
 def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
-                coefficients: np.ndarray) -> np.ndarray:
-    """Displacements u(X) = sum_k c_k g_k(X) at ``points`` for one or more coefficient sets.
+                coefficients: np.ndarray, rigid: Optional[np.ndarray] = None) -> np.ndarray:
+    """Displacements u(X) = R(X) a + sum_k c_k g_k(X) at ``points`` for one or more coefficient sets.
 
     Parameters
     ----------
@@ -62,6 +68,9 @@ def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
     coefficients : (dim m,) or (dim m, f) array
         Gaussian-basis coefficients, component-major (all x coefficients, then y, [then z]), as in
         :func:`modalmorph.fem.modes.gaussian_modes`.
+    rigid : (3 or 6,) or (3 or 6, f) array, optional
+        Coefficients a of the rigid part over :func:`modalmorph.fem.rigid.rigid_basis` about the
+        nodes' centroid (``Modes.rigid_coefficients`` times the modal coordinates).
 
     Returns
     -------
@@ -83,5 +92,8 @@ def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,
         np.exp(g, out=g)
         out[start:start + block.shape[0]] = g @ C
     out = out.reshape(-1, dim, f)
+    if rigid is not None:
+        a = np.asarray(rigid, dtype=np.float64).reshape(-1, f)
+        out += (rigid_basis(points, nodes.mean(axis=0)) @ a).reshape(-1, dim, f)
     return out[:, :, 0] if single else out
 

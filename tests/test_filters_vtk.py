@@ -29,7 +29,8 @@ PROXY_CLASSES = {"ModalMatchFilter": filters.ModalMatchFilter,
 GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
                    "scale", "nodes"),
           "Matching": ("match_modes", "assignment", "max_affinity"),
-          "Dynamics": ("radius", "modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "tol")}
+          "Dynamics": ("radius", "modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames",
+                       "tol")}
 BY_OPTION = {p.option: p for p in filters.PROPERTIES}
 
 

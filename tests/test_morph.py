@@ -31,14 +31,6 @@ def test_morph_with_all_modes_reaches_the_node_targets(contour_pair):
     assert err < 1e-4 * np.ptp(contour_pair.target.points)
 
 
-def test_paper_damping_rings_and_does_not_settle(contour_pair):
-    """Why the default damping is not the paper's 0.5%-3%: it is still ringing after 100 steps."""
-    m = mm.morph(contour_pair.source, contour_pair.target, damping=(0.005, 0.03))
-    assert not m.metrics["converged"]
-    assert m.metrics["mean_distance"][-1] > 2 * mm.morph(contour_pair.source, contour_pair.target)\
-        .metrics["mean_distance"][-1]
-
-
 def test_morph_is_deterministic(surface_pair):
     a = mm.morph(surface_pair.source, surface_pair.target)
     b = mm.morph(surface_pair.source, surface_pair.target)

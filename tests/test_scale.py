@@ -99,20 +99,6 @@ def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
     assert np.all(np.isfinite(m.affinity)) and m.affinity.shape == (pair.source.n,)
 
 
-def test_reduced_frames_at_nodes_equal_the_modal_solution(pair):
-    """Interpolating the modal trajectory at the model nodes gives back Phi x exactly."""
-    r = mm.morph(pair.source, pair.target, scale="reduced", nodes=120, steps=5, tol=0.0,
-                 modes_fraction=1.0)
-    nodes = np.asarray(r.match.info["source_nodes"])
-    f = frame_of(pair.source.points)
-    X = f.apply(pair.source.points)[nodes]
-    sigma = r.match.info["sigma"] / f.scale
-    modes = gaussian_modes(X, sigma, MAT)
-    phi = modes.matrix()
-    x = np.linalg.lstsq(phi, (f.apply(r.frames[-1][nodes]) - X).ravel(), rcond=None)[0]
-    np.testing.assert_allclose(phi @ x, (f.apply(r.frames[-1][nodes]) - X).ravel(), atol=1e-6)
-
-
 def test_auto_picks_dense_for_small_and_reduced_for_large():
     assert scale.plan(300, 300, 3, "sclaroff", "auto", None).path == "dense"
     assert scale.plan(20000, 20000, 3, "sclaroff", "auto", None).path == "reduced"
@@ -254,7 +240,7 @@ def test_reduced_bar_morph_reaches_the_target(make):
     the diagonal from 0.062).  With it, the last frame is close to the target."""
     from modalmorph.synthetic import contour_pair
     p = surface_pair(600, 540, seed=0) if make == "surface" else contour_pair(600, 540, seed=0)
-    r = mm.morph(p.source, p.target, element="axial", scale="reduced", steps=20, tol=0.0)
+    r = mm.morph(p.source, p.target, element="axial", scale="reduced")
     assert r.params["scale_used"] == "reduced" and r.params["residual_share"] > 0.05
     dist = r.metrics["mean_distance"]
     assert dist[-1] < 0.1 * dist[0] and dist[-1] < 0.005

@@ -450,7 +450,7 @@
 
       <DoubleVectorProperty name="LoadStiffness" command="SetLoadStiffness" number_of_elements="1"
                             default_values="2.0">
-        <DoubleRangeDomain name="range" min="0" max="1000000"/>
+        <DoubleRangeDomain name="range" min="0.001" max="1000000"/>
         <Documentation>
           Stiffness k of the springs pulling the nodes to their targets, in units of the
           fundamental elastic eigenvalue (dimensionless).
@@ -481,8 +481,9 @@
                             default_values="1.0">
         <DoubleRangeDomain name="range" min="0.001" max="10000"/>
         <Documentation>
-          Integration time step dt, in units of 1/omega_1 (omega_1: the fundamental elastic
-          angular frequency); the output's time steps are multiples of it.
+          Time step dt of the stop test, in units of 1/omega_1 (omega_1: the fundamental elastic
+          angular frequency): the settling time is found on the grid 0, dt, 2 dt, ...; the
+          output's time steps are set by Frames.
         </Documentation>
       </DoubleVectorProperty>
 
@@ -490,8 +491,17 @@
                          default_values="100">
         <IntRangeDomain name="range" min="1" max="100000"/>
         <Documentation>
-          Largest number of time steps; the morph has at most Steps + 1 frames (fewer when it
-          converges first, see Tolerance).
+          Largest number of time steps of the stop test: the morph spans at most Steps x
+          TimeStep (less when it settles first, see Tolerance).
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="Frames" command="SetFrames" number_of_elements="1"
+                         default_values="30">
+        <IntRangeDomain name="range" min="2" max="10000"/>
+        <Documentation>
+          Number of output time steps, evenly spaced from the source (time 0) to the settled
+          shape; each is the exact solution at its time, whatever TimeStep is.
         </Documentation>
       </IntVectorProperty>
 
@@ -499,15 +509,16 @@
                             default_values="0.001">
         <DoubleRangeDomain name="range" min="0" max="0.999"/>
         <Documentation>
-          Stop when no node moves more than Tolerance times the target's bounding-box diagonal
-          in one step and the shape is within 5 Tolerance of its equilibrium; 0 runs all steps.
+          The morph has settled once every vertex is proven to stay within Tolerance times the
+          target's bounding-box diagonal of the final shape (position and velocity of every
+          mode); 0 runs all the steps.
         </Documentation>
       </DoubleVectorProperty>
 
       <DoubleVectorProperty name="TimestepValues" repeatable="1" information_only="1">
         <TimeStepsInformationHelper/>
         <Documentation>
-          The morph's frame times (read only), one per integration step.
+          The morph's frame times (read only), Frames of them.
         </Documentation>
       </DoubleVectorProperty>
 
@@ -538,6 +549,7 @@
         <Property name="InitialVelocity"/>
         <Property name="TimeStep"/>
         <Property name="Steps"/>
+        <Property name="Frames"/>
         <Property name="Tolerance"/>
       </PropertyGroup>
 

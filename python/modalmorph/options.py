@@ -54,17 +54,24 @@ class Options:
         Critical-damping ratios at the low and high end of the retained band (the paper's
         0.005-0.03 rings for hundreds of steps around the target; see the README).
     k : float
-        Load stiffness, in units of the fundamental elastic eigenvalue (dimensionless).
+        Load stiffness, in units of the fundamental elastic eigenvalue (dimensionless), > 0: it
+        is what moves the rigid part (which has no elastic stiffness).
     cx, cv : float
         Initial modal displacement as a fraction of the expected one (paper eq. 3), and initial
         modal velocity as a multiple of the initial displacement (eq. 4), per time unit.
     dt : float
-        Time step, in units of 1/omega_1 (the fundamental elastic angular frequency).
+        Time step of the stop test, in units of 1/omega_1 (the fundamental elastic angular
+        frequency): the settling time is found on the grid 0, dt, 2 dt, ... (the frames do not
+        depend on it beyond that).
     steps : int
-        Largest number of time steps (the morph has at most steps + 1 frames).
+        Largest number of time steps of the stop test: the morph spans at most steps x dt.
+    frames : int
+        Number of frames, evenly spaced in time from the source (time 0) to the settled shape
+        (or steps x dt when it does not settle), each the exact solution at its time.
     tol : float
-        Stop once every node is within tol x the target's bounding-box diagonal of the equilibrium
-        shape (the target, as represented by the retained modes); 0 runs all the steps.
+        The morph has settled once the stop test proves every vertex within tol x the target's
+        bounding-box diagonal of the final shape for all later times (position and velocity of
+        every mode); 0 runs all the steps.
     dim : int or None
         Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
     scale : {'auto', 'dense', 'reduced'}
@@ -96,6 +103,7 @@ class Options:
     cv: float = 0.0
     dt: float = 1.0
     steps: int = 100
+    frames: int = 30
     tol: float = 1e-3
     dim: Optional[int] = None
     scale: str = "auto"
@@ -121,7 +129,7 @@ class Options:
         for z in self.damping:
             if not (_finite(z) and 0.0 <= z <= 10.0):
                 raise ModalMorphError(f"damping ratios must lie in [0, 10], got {tuple(self.damping)}")
-        _positive("k", self.k, upper=1e6, allow_zero=True)
+        _positive("k", self.k, upper=1e6)
         for name in ("cx", "cv"):
             v = getattr(self, name)
             if not (_finite(v) and abs(v) <= 100.0):
@@ -129,6 +137,8 @@ class Options:
         _positive("dt", self.dt, upper=1e4)
         if not _is_int(self.steps) or not 1 <= self.steps <= 100000:
             raise ModalMorphError(f"steps must be a whole number in [1, 100000], got {self.steps!r}")
+        if not _is_int(self.frames) or not 2 <= self.frames <= 10000:
+            raise ModalMorphError(f"frames must be a whole number in [2, 10000], got {self.frames!r}")
         if not (_finite(self.tol) and 0.0 <= self.tol < 1.0):
             raise ModalMorphError(f"tol must lie in [0, 1), got {self.tol!r}")
         if self.dim not in (None, 2, 3):

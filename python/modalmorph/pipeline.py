@@ -13,12 +13,13 @@ from scipy.spatial import cKDTree
 
 from .fem.axial import bar_edges, bar_matrices
 from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
-from .dynamics.superposition import integrate
+from .dynamics.energy import modal_energy, stiffness_energy
+from .dynamics.transition import Body, Transition, solve
 from .errors import ModalMorphError
 from .geometry import (Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
                        symmetric_distances)
 from .correspond.matching import ModalMatch, modal_match
-from .fem.modes import Modes, gaussian_modes, truss_modes, with_residual
+from .fem.modes import Modes, gaussian_modes, truss_modes
 from .options import Options, make_options
 from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
@@ -39,7 +40,7 @@ class _Models:
 
     X1, X2 are the model nodes in normalised coordinates: every vertex, or on the reduced
     Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``truss1`` is the
-    source's sparse (K, M) on the reduced bar path.
+    source's sparse (K, M) on the bar paths.
     """
 
     source: Shape
@@ -95,8 +96,8 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
 
 def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
            plan: Plan) -> tuple[Modes, Optional[tuple]]:
-    """The model's modes, and its sparse (K, M) when the bar path keeps only a few modes (the
-    morph then adds the target's residual vector, see :func:`modalmorph.fem.modes.with_residual`)."""
+    """The model's modes, and for bars its sparse (K, M) (the residual vector's eigenvalue and
+    the strain energy are computed from them)."""
     material = opts.material_value
     if opts.element == "sclaroff":
         check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
@@ -107,7 +108,7 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
     K, M = bar_matrices(X, edges, material, opts.mass)
     modes = truss_modes(X, K, M, count=plan.modes)
     modes = replace(modes, info=dict(modes.info, bars=int(len(edges))))
-    return modes, (None if plan.modes is None else (K, M))
+    return modes, (K, M)
 
 
 def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
@@ -229,67 +230,91 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     S, T, f1 = models.source, models.target, models.frame1
     Sn, Tn = S.points[models.source_nodes()], T.points[models.target_nodes()]
     radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
-    targets, _ = node_targets(Sn, Tn, mm.target_index, radius)
-    D = (f1.apply(targets) - models.X1).ravel()
-    modes, residual_share = models.modes1, None
-    if models.truss1 is not None:
-        modes, residual_share = with_residual(modes, models.X1, *models.truss1, D)
-    r = modes.count if models.plan.modes is not None else max(1, int(math.ceil(opts.modes_fraction * modes.count)))
-    elastic = modes.elastic[modes.elastic < r]
-    if elastic.size == 0:
-        raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")
-    lam = np.maximum(modes.values[:r], 0.0) / modes.values[elastic[0]]
-    phi = modes.matrix(r)
-    d = np.linalg.lstsq(phi, D, rcond=None)[0]
-    diag_n = bbox_diagonal(T.points) / f1.scale
-    limit = opts.tol * diag_n
-    n, dim = models.X1.shape
-
-    def settled(x: np.ndarray) -> bool:
-        gap = (phi @ (x - d)).reshape(n, dim)
-        return bool(np.sqrt(np.max(np.sum(gap * gap, axis=1))) <= limit)
-
-    traj = integrate(lam, d, opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.cx, opts.cv,
-                     settled if opts.tol > 0 else None)
-    if models.nodes1 is None:
-        frames = f1.undo(models.X1[None] + (traj.x @ phi.T).reshape(-1, n, dim))
-    else:
-        frames, targets = _carry_vertices(models, r, traj.x, d)
+    node_goals, _ = node_targets(Sn, Tn, mm.target_index, radius)
+    goals = np.full(S.points.shape, np.nan)
+    goals[models.source_nodes()] = node_goals
+    body, modes, r = _body(models, opts)
+    target_n = f1.apply(T.points)
+    tree = point_tree(target_n)
+    sol = solve(body, f1.apply(goals), np.ones(S.n), lambda p: target_n[tree.query(p)[1]],
+                opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
+                opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
+    frames = f1.undo(sol.frames)
     if not np.all(np.isfinite(frames)):
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
     timings["dynamics"] = time.perf_counter() - t0
     _tick(progress, 0.95, "metrics")
-    metrics = frame_metrics(frames, T.points, traj.x, lam)
-    metrics.update(matched=result.n_matched, converged=traj.converged)
+    metrics = frame_metrics(frames, T.points, _strain_energy(models, modes, r, sol, opts))
+    metrics.update(matched=result.n_matched, converged=sol.settling.converged)
     params = opts.to_dict()
     params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
-                  nodes_used=models.plan.nodes, residual_share=residual_share,
-                  sigma=result.info["sigma"], time_unit="1/omega_1 (fundamental elastic mode)")
+                  nodes_used=models.plan.nodes, sigma=result.info["sigma"],
+                  settling_time=sol.settling.time, time_unit="1/omega_1 (fundamental elastic mode)",
+                  **sol.info)
     _tick(progress, 1.0, "done")
-    return Morph(frames=frames, times=traj.times, match=result, targets=targets, metrics=metrics,
-                 params=params, timings=timings)
+    return Morph(frames=frames, times=sol.times, match=result, targets=f1.undo(sol.goals),
+                 metrics=metrics, params=params, timings=timings)
 
 
-def _carry_vertices(models: _Models, r: int, x: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Frames (F, n, dim) and targets (n, dim) of every source vertex on the reduced Sclaroff path:
-    the model's modal coordinates x (F, r) and modal target d (r,) mapped to Gaussian coefficients
-    and interpolated by the element, u(X) = g(X)^T c, in the source's unit."""
-    full = models.frame1.apply(models.source.points)
-    weights = np.column_stack([x.T, d])
-    # One interpolation for every frame and the target: the vertex-by-node Gaussians once.
-    U = interpolate(full, models.X1, models.sigma, models.modes1.coefficients[:, :r] @ weights,
-                    models.modes1.rigid_coefficients[:, :r] @ weights)          # (n, dim, F+1)
-    frames = models.frame1.undo(full[None] + np.transpose(U[:, :, :-1], (2, 0, 1)))
-    targets = models.frame1.undo(full + U[:, :, -1])
-    return frames, targets
+def _body(models: _Models, opts: Options) -> tuple[Body, Modes, int]:
+    """The source model as the dynamics needs it: retained modes at the nodes, the displacement
+    field they give every vertex, and the residual vector's eigenvalue."""
+    modes = models.modes1
+    r = modes.count if models.plan.modes is not None else max(1, int(math.ceil(opts.modes_fraction * modes.count)))
+    elastic = modes.elastic[modes.elastic < r]
+    if elastic.size == 0:
+        raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")
+    unit = modes.values[elastic[0]]
+    lam = np.maximum(modes.values[:r], 0.0) / unit
+    phi = modes.matrix(r)
+    n, dim = models.X1.shape
+    if models.nodes1 is None:
+        vertices = models.X1
+
+        def field(C: np.ndarray) -> np.ndarray:
+            return (phi @ C).reshape((n, dim) + C.shape[1:])
+    else:
+        vertices = models.frame1.apply(models.source.points)
+        coeffs, rigid = modes.coefficients[:, :r], modes.rigid_coefficients[:, :r]
+
+        def field(C: np.ndarray) -> np.ndarray:
+            return interpolate(vertices, models.X1, models.sigma, coeffs @ C, rigid @ C)
+    if models.truss1 is not None:
+        K, M = models.truss1
+
+        def residual_lambda(e: np.ndarray) -> float:
+            v = e.ravel()
+            return float(v @ (K @ v)) / float(v @ (M @ v)) / unit
+    else:
+        def residual_lambda(e: np.ndarray) -> float:
+            return float(lam.max())
+    body = Body(vertices=vertices, nodes=models.source_nodes(), phi=phi, lam=lam, band=lam[elastic],
+                field=field, residual_lambda=residual_lambda)
+    return body, modes, r
 
 
-def frame_metrics(frames: np.ndarray, target: np.ndarray, x: np.ndarray, lam: np.ndarray) -> dict:
+def _strain_energy(models: _Models, modes: Modes, r: int, sol: Transition, opts: Options) -> np.ndarray:
+    """Strain energy of every frame's deformation over E L^dim (:mod:`modalmorph.dynamics.energy`):
+    exact 1/2 u^T K u for bars; for the Gaussian element the modes' energy plus the residual
+    vector's, estimated from its eigenvalue and its mass (the modes' mean mass per unit nodal
+    displacement), since the element's nodal K is not formed."""
+    young = opts.material_value.E
+    if models.truss1 is not None:
+        K = models.truss1[0]
+        return stiffness_energy(K, sol.deformation.reshape(len(sol.times), -1), young)
+    phi = modes.matrix(r)
+    n = phi.shape[0] // models.X1.shape[1]
+    e = sol.residual_vector
+    mass = float(np.sum(e * e)) * n / e.shape[0] * r / float(np.sum(phi * phi))
+    lam_e = sol.info["residual_lambda"] * modes.values[modes.elastic[0]]
+    return modal_energy(modes.values[:r], sol.modal, young) + 0.5 * sol.residual ** 2 * lam_e * mass / young
+
+
+def frame_metrics(frames: np.ndarray, target: np.ndarray, strain_energy: np.ndarray) -> dict:
     """Per-frame symmetric mean and Hausdorff distances to the target over its bounding-box
-    diagonal, and strain energy 1/2 sum lambda x^2 (units of omega_1^2 x mass x length^2 of the
-    normalised model, see the README)."""
+    diagonal, and the strain energy (over E L^dim, see :mod:`modalmorph.dynamics.energy`)."""
     diag = bbox_diagonal(target)
     tree = point_tree(target)
     dist = np.array([symmetric_distances(f, target, tree) for f in frames])
     return dict(mean_distance=dist[:, 0] / diag, hausdorff=dist[:, 1] / diag,
-                strain_energy=0.5 * np.sum(lam[None, :] * x * x, axis=1))
+                strain_energy=strain_energy)

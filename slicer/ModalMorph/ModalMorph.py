@@ -139,7 +139,7 @@ class ModalMorphWidget(ScriptedLoadableModuleWidget):
             spin = getattr(self.ui, widget_name)
             options[name] = None if spin.value == spin.minimum else spin.value
         options["damping"] = tuple(getattr(self.ui, w).value for w in parameters.DAMPING_WIDGETS)
-        for name in ("steps", "match_modes"):
+        for name in ("steps", "frames", "match_modes"):
             if options[name] is not None:
                 options[name] = int(options[name])
         return options

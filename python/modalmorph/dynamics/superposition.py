@@ -1,18 +1,34 @@
-"""Lagrange's equation M U'' + C U' + K U = R by mode superposition, integrated exactly per mode.
+"""Lagrange's equation M U'' + C U' + K U = R(t) by superposition of generalised coordinates, each
+advanced by its exact propagator.
 
-In the retained, M-orthonormal modes Phi_r the displacement is U = Phi_r x.  The loads are
-R = K D + k M (D - U): the static load that holds the model at the target displacement D, plus a
-mass-proportional spring of stiffness k pulling every node towards its target (the paper's
-R = k (X2 - Xj), re-evaluated from the current shape; weighting it by the mass makes it independent
-of the node count and decouples the modes).  Each mode then obeys
+Every generalised coordinate j (the rigid motion's profile, each retained mode, the residual Ritz
+vector; see :mod:`modalmorph.dynamics.transition`) is written in units of its own target value,
+xi_j = x_j / d_j, and obeys
 
-    x'' + c x' + (lambda + k) x = (lambda + k) d,      c = a + b lambda  (Rayleigh damping),
+    xi'' + c_j xi' + kappa_j xi = kappa_j p(t),      kappa_j = lambda_j + k,
 
-with d the modal target, so every mode settles on the target, the rigid ones included.  With time
-in units of 1/omega_1 (omega_1^2 the fundamental elastic eigenvalue) and k in units of omega_1^2,
-the result is independent of the coordinate unit and of E and rho (which only set that unit).
-Every mode is advanced by the exact propagator exp(A dt) of its 2x2 first-order system (scipy's
-expm), which is unconditionally stable: its spectral radius is exp(-c dt / 2) < 1 when damped.
+with lambda_j its eigenvalue and k the load stiffness (both in units of omega_1^2), c_j its
+damping and p(t) the load's onset: the load R = K D^ + k M (D^ - U) is switched on through a
+third-order critically damped lag of time constant tau,
+
+    p1' = (1 - p1) / tau,   p2' = (p1 - p2) / tau,   p = p3,   p3' = (p2 - p3) / tau,
+
+p(t) = 1 - e^(-t/tau) (1 + t/tau + t^2 / (2 tau^2)).  A step load makes a lightly damped mode
+swing past its target by up to 100 % (the paper's damping, 0.5-3 % of critical, rings for
+hundreds of time units); through the lag the ringing of a mode of loaded frequency omega is
+attenuated by |H(i omega)| = (1 + omega^2 tau^2)^(-3/2).  tau is :data:`RAMP_PERIODS` over the
+slowest loaded frequency sqrt(k) (the rigid motion's), which makes that attenuation at most
+:data:`RAMP_ATTENUATION` for every coordinate (:func:`ramp_time`).
+
+The six-state system z = (xi, xi', p1, p2, p3, 1) is linear and time-invariant, so
+z(t) = exp(A_j t) z(0) exactly (scipy's ``expm``, batched over the coordinates): the state at
+any time is computed, not interpolated, and composing exp(A dt) n times is exp(A n dt).
+
+Spectral bound.  The eigenvalues of the (xi, xi') block are mu = -c/2 +- sqrt(c^2/4 - kappa).
+Underdamped (c^2 < 4 kappa) the one-step map's spectral radius is e^(-c dt/2); overdamped it is
+e^(mu_slow dt) with mu_slow = -c/2 + sqrt(c^2/4 - kappa), closer to 1 than e^(-c dt/2) (at
+zeta = 3 and dt = 1 on kappa = 1: 0.84 against 0.05).  The lag adds the triple eigenvalue
+e^(-dt/tau).  :func:`spectral_radius` gives the bound; both are < 1 for any dt > 0 when c > 0.
 """
 from __future__ import annotations
 
@@ -21,21 +37,20 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-
-@dataclass(frozen=True)
-class Trajectory:
-    """Modal coordinates x at every step, (n_steps + 1, r), and the times (n_steps + 1,)."""
-
-    x: np.ndarray
-    times: np.ndarray
-    converged: bool
+#: Load onset time constant times the slowest loaded angular frequency sqrt(k).
+RAMP_PERIODS = 4.5
+#: Largest attenuation of a mode's ringing by the onset lag, (1 + RAMP_PERIODS^2)^(-3/2).
+RAMP_ATTENUATION = (1.0 + RAMP_PERIODS ** 2) ** -1.5
+#: Initial state (xi, xi', p1, p2, p3, 1) index of each component.
+XI, XI_DOT, P1, P2, P3, ONE = range(6)
 
 
 def rayleigh_coefficients(lam: np.ndarray, k: float, zeta: tuple[float, float]) -> tuple[float, float]:
-    """(a, b) of C = a M + b K giving critical-damping ratio zeta[0] at the lowest retained mode and
+    """(a, b) of C = a M + b K giving critical-damping ratio zeta[0] at the lowest of ``lam`` and
     zeta[1] at the highest, measured against their loaded frequencies sqrt(lambda + k).
 
-    Between the two ends c = a + b lambda is linear and positive, so no retained mode is undamped.
+    Between the two ends c = a + b lambda is linear and positive, so no mode of the band is
+    undamped.
     """
     lo, hi = float(lam.min()), float(lam.max())
     c_lo = 2.0 * zeta[0] * np.sqrt(lo + k)
@@ -46,39 +61,135 @@ def rayleigh_coefficients(lam: np.ndarray, k: float, zeta: tuple[float, float]) 
     return float(c_lo - b * lo), float(b)
 
 
-def propagators(lam: np.ndarray, c: np.ndarray, k: float, dt: float) -> np.ndarray:
-    """Exact one-step maps (r, 2, 2) of y'' + c y' + (lambda + k) y = 0 for the state (y, y')."""
-    A = np.zeros((lam.size, 2, 2))
-    A[:, 0, 1] = 1.0
-    A[:, 1, 0] = -(lam + k)
-    A[:, 1, 1] = -c
-    return expm(A * dt)
+def damping(lam: np.ndarray, band: np.ndarray, k: float, zeta: tuple[float, float]) -> np.ndarray:
+    """Damping c_j (units of omega_1) of every coordinate of eigenvalue ``lam`` (units of omega_1^2).
+
+    Rayleigh damping c = a + b lambda fitted to ``zeta`` at the ends of ``band`` (the retained
+    elastic eigenvalues, :func:`rayleigh_coefficients`); a coordinate below the band (the rigid
+    motion, near-rigid modes) gets the low ratio, c = 2 zeta[0] sqrt(lambda + k), so no
+    extrapolation of the line below the band can make it negative.
+    """
+    lam = np.asarray(lam, dtype=np.float64)
+    a, b = rayleigh_coefficients(band, k, zeta)
+    low = 2.0 * zeta[0] * np.sqrt(np.maximum(lam, 0.0) + k)
+    return np.where(lam < float(band.min()), low, a + b * lam)
 
 
-def integrate(lam: np.ndarray, d: np.ndarray, k: float, zeta: tuple[float, float], dt: float,
-              steps: int, cx: float, cv: float, settled=None) -> Trajectory:
-    """Modal coordinates from x(0) = cx d, x'(0) = cv x(0) over up to ``steps`` steps of ``dt``.
+def ramp_time(k: float) -> float:
+    """Time constant tau of the load's onset (units of 1/omega_1): RAMP_PERIODS / sqrt(k)."""
+    return RAMP_PERIODS / float(np.sqrt(k))
+
+
+def system_matrices(kappa: np.ndarray, c: np.ndarray, tau: float) -> np.ndarray:
+    """(r, 6, 6) matrices A_j of z' = A_j z for z = (xi, xi', p1, p2, p3, 1)."""
+    r = kappa.size
+    A = np.zeros((r, 6, 6))
+    A[:, XI, XI_DOT] = 1.0
+    A[:, XI_DOT, XI] = -kappa
+    A[:, XI_DOT, XI_DOT] = -c
+    A[:, XI_DOT, P3] = kappa
+    A[:, P1, P1] = A[:, P2, P2] = A[:, P3, P3] = -1.0 / tau
+    A[:, P1, ONE] = A[:, P2, P1] = A[:, P3, P2] = 1.0 / tau
+    return A
+
+
+def propagators(kappa: np.ndarray, c: np.ndarray, tau: float, t: float) -> np.ndarray:
+    """Exact maps exp(A_j t), (r, 6, 6), of every coordinate over a time t."""
+    return expm(system_matrices(kappa, c, tau) * float(t))
+
+
+def spectral_radius(kappa: np.ndarray, c: np.ndarray, tau: float, dt: float) -> np.ndarray:
+    """Spectral radius of each one-step map exp(A_j dt): max(e^(Re mu_slow dt), e^(-dt/tau)),
+    Re mu_slow = -c/2 + sqrt(max(c^2/4 - kappa, 0))  (the overdamped modes' slow root)."""
+    slow = -0.5 * c + np.sqrt(np.maximum(0.25 * c * c - kappa, 0.0))
+    return np.maximum(np.exp(slow * dt), np.exp(-dt / tau))
+
+
+def initial_state(r: int, cx: float, cv: float) -> np.ndarray:
+    """(r, 6) state at t = 0: xi = cx (paper eq. 3), xi' = cv cx (eq. 4), load not yet on."""
+    z = np.zeros((r, 6))
+    z[:, XI] = cx
+    z[:, XI_DOT] = cv * cx
+    z[:, ONE] = 1.0
+    return z
+
+
+def march(P: np.ndarray, z0: np.ndarray, count: int) -> np.ndarray:
+    """States (count + 1, r, 6) after 0..count applications of the per-coordinate maps P."""
+    out = np.empty((count + 1,) + z0.shape)
+    out[0] = z0
+    for i in range(count):
+        out[i + 1] = np.einsum("rij,rj->ri", P, out[i])
+    return out
+
+
+def amplitude(z: np.ndarray, kappa: np.ndarray) -> np.ndarray:
+    """Bound on every later |xi - 1| of each coordinate from its state z (..., r, 6).
+
+    sqrt((xi - 1)^2 + xi'^2 / kappa) bounds the free motion (its energy
+    (xi'^2 + kappa (xi - 1)^2) / 2 cannot grow under positive damping), and the load still to
+    come, 1 - p3 (p3 rises monotonically to 1), moves a damped oscillator by at most twice its
+    size (a sum of steps, each overshooting by less than 100 %).
+    """
+    free = np.sqrt((z[..., XI] - 1.0) ** 2 + z[..., XI_DOT] ** 2 / kappa)
+    return free + 2.0 * (1.0 - z[..., P3])
+
+
+@dataclass(frozen=True)
+class Settling:
+    """When the motion has settled on the dt grid.
+
+    Attributes
+    ----------
+    time : float
+        First grid time at which the bound holds (units of 1/omega_1), or steps x dt.
+    converged : bool
+        Whether it held within ``steps`` steps.
+    bound : float
+        The bound at ``time`` (normalised length: source RMS radii).
+    """
+
+    time: float
+    converged: bool
+    bound: float
+
+
+def settle(kappa: np.ndarray, c: np.ndarray, tau: float, z0: np.ndarray, reach: np.ndarray,
+           dt: float, steps: int, limit: float, check=None) -> Settling:
+    """First time t = i dt (i <= steps) at which every vertex is, and stays, within ``limit``.
 
     Parameters
     ----------
-    lam : (r,) array
-        Eigenvalues in units of omega_1^2 (rigid ones near 0).
-    d : (r,) array
-        Modal target displacement.
-    settled : callable or None
-        ``settled(x) -> bool`` is asked after every step; True stops the integration.
+    kappa, c : (r,) arrays
+        Loaded stiffness and damping of every coordinate.
+    tau : float
+        Load onset time constant.
+    z0 : (r, 6) array
+        Initial states.
+    reach : (r,) array
+        Largest displacement any vertex gets from a unit change of each coordinate's xi (for a
+        mode: |d_j| max over vertices of |phi_j(v)|), normalised length.
+    limit : float
+        Allowed distance from the settled shape, normalised length; 0 runs all the steps.
+    check : callable or None
+        ``check(z) -> bool``: a further test of the state at a candidate time (the reduced path
+        checks position and velocity at every vertex there); it is asked only where the bound
+        already holds.
+
+    Returns
+    -------
+    Settling
+        The bound is sum_j reach_j amplitude_j (:func:`amplitude`): position and velocity of every
+        coordinate, so a shape declared settled stays within ``limit`` of the settled shape.
     """
-    a, b = rayleigh_coefficients(lam, k, zeta)
-    P = propagators(lam, a + b * lam, k, dt)
-    x0 = cx * d
-    y, v = x0 - d, cv * x0
-    xs = [x0]
-    converged = False
-    for _ in range(steps):
-        y, v = P[:, 0, 0] * y + P[:, 0, 1] * v, P[:, 1, 0] * y + P[:, 1, 1] * v
-        xs.append(d + y)
-        if settled is not None and settled(xs[-1]):
-            converged = True
-            break
-    x = np.asarray(xs)
-    return Trajectory(x=x, times=dt * np.arange(x.shape[0]), converged=converged)
+    if limit <= 0:
+        return Settling(time=dt * steps, converged=False, bound=float("nan"))
+    P = propagators(kappa, c, tau, dt)
+    z = z0
+    for i in range(steps + 1):
+        bound = float(amplitude(z, kappa) @ reach)
+        if bound <= limit and (check is None or check(z)):
+            return Settling(time=dt * i, converged=True, bound=bound)
+        if i < steps:
+            z = np.einsum("rij,rj->ri", P, z)
+    return Settling(time=dt * steps, converged=False, bound=bound)

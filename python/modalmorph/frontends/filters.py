@@ -107,6 +107,7 @@ PROPERTIES = (
     Property("cv", "InitialVelocity", float),
     Property("dt", "TimeStep", float),
     Property("steps", "Steps", int),
+    Property("frames", "Frames", int),
     Property("tol", "Tolerance", float),
     Property("dim", "Dimension", int, auto=0),
     Property("scale", "Scale", str),

@@ -45,7 +45,7 @@ CHOICE_WIDGETS = {"element": "elementComboBox", "material": "materialComboBox",
                   "assignment": "assignmentComboBox", "mass": "massComboBox", "dim": "dimComboBox",
                   "scale": "scaleComboBox"}
 #: Option -> object name of its spin box.
-NUMBER_WIDGETS = {"steps": "stepsSpinBox", "k": "kSpinBox", "modes_fraction": "modesFractionSpinBox",
+NUMBER_WIDGETS = {"steps": "stepsSpinBox", "frames": "framesSpinBox", "k": "kSpinBox", "modes_fraction": "modesFractionSpinBox",
                   "sigma_factor": "sigmaFactorSpinBox", "max_affinity": "maxAffinitySpinBox",
                   "cx": "cxSpinBox", "cv": "cvSpinBox", "dt": "dtSpinBox", "tol": "tolSpinBox"}
 #: Options whose None (the engine picks) is the spin box's minimum, shown as its special text.

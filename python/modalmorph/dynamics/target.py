@@ -1,0 +1,79 @@
+"""The modal target: the deformation goals fitted by the retained modes, conditioned by their
+elastic energy, and down-weighting of goals the fitted deformation cannot follow.
+
+The retained Sclaroff modes are nearly dependent at the nodes (cond(Phi_r) ~ 600 on a 32-node
+contour): an unconditioned least-squares fit lstsq(Phi_r, U) gives coefficients cancelling each
+other at the nodes (|d| 1,800 times the goal's norm), the modes approach them at different rates,
+the cancellation breaks and the transitional shapes fly apart.  The mass-weighted projection
+Phi^T M U is no remedy for this element: M = G^-1 sqrt(G) G^-1 interpolates the nodal data by
+Gaussians and amplifies its roughness by cond(G) (1e13 at the default sigma).  The modal target
+is instead the least-squares fit with a penalty on its elastic energy,
+
+    d = argmin  sum_v w_v |(Phi d)_v - U_v|^2  +  alpha s  sum_j lambda_j d_j^2,
+
+(lambda_j in units of omega_1^2, s = trace(Phi^T W Phi) / r so that alpha is dimensionless and
+independent of the node count and of rho), solved as one stacked least-squares problem (no
+normal equations, no inverse).  The penalty removes the directions the nodes cannot tell apart
+(they have large lambda: rough fields) and keeps the smooth part; what it leaves, U - Phi d, is
+carried exactly by the residual Ritz vector, so alpha changes the path, not the end.
+:data:`REGULARISATION` = 1e-3 leaves a mode of lambda = omega_1^2 with its least-squares weight
+to 0.1 % and halves the weight of modes 1000 times stiffer.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import lstsq
+
+#: alpha of the elastic-energy penalty (dimensionless, see the module docstring).
+REGULARISATION = 1e-3
+#: Goals whose residual from the fitted deformation exceeds this many times the median residual
+#: get half their weight (Cauchy weights, :func:`robust_weights`).
+ROBUST_SCALE = 4.0
+#: Floor of the residual scale, normalised length (0.1 % of the source's RMS radius), so a
+#: near-perfect fit does not turn rounding into outliers.
+RESIDUAL_FLOOR = 1e-3
+
+
+def conditioned_target(phi: np.ndarray, goal: np.ndarray, weights: np.ndarray, lam: np.ndarray,
+                       alpha: float = REGULARISATION) -> np.ndarray:
+    """Modal target d (r,) of the deformation goal.
+
+    Parameters
+    ----------
+    phi : (n dim, r) array
+        Retained modes at the nodes, node-major rows.
+    goal : (n dim,) array
+        Deformation goal U at the nodes, node-major, normalised length.
+    weights : (n,) array
+        Weight of every node's goal, in [0, 1].
+    lam : (r,) array
+        Eigenvalues, units of omega_1^2 (negative rounding is treated as 0).
+
+    Returns
+    -------
+    (r,) array
+        d minimising the weighted misfit plus alpha s d^T Lambda d (module docstring).
+    """
+    r = phi.shape[1]
+    dim = phi.shape[0] // weights.size
+    sw = np.sqrt(np.repeat(np.asarray(weights, dtype=np.float64), dim))
+    A = phi * sw[:, None]
+    s = float(np.sum(A * A)) / r
+    penalty = np.sqrt(alpha * s * np.maximum(lam, 0.0))
+    stacked = np.vstack([A, np.diag(penalty)])
+    rhs = np.concatenate([goal * sw, np.zeros(r)])
+    # QR with column pivoting (LAPACK gelsy): 3 to 6 times faster than the SVD-based default
+    # here, and as safe for the rank-deficient case (a zero penalty row with dependent columns).
+    return lstsq(stacked, rhs, lapack_driver="gelsy")[0]
+
+
+def robust_weights(residual: np.ndarray, scale: float = ROBUST_SCALE,
+                   floor: float = RESIDUAL_FLOOR) -> np.ndarray:
+    """Cauchy weights 1 / (1 + (e / (scale median(e) + floor))^2) of residual lengths e (n,).
+
+    A wrong match, far from where the fitted deformation takes its node (14 times the median on
+    the dimpled contour of issue 10), gets a weight near 0 instead of carrying most of the load.
+    """
+    e = np.asarray(residual, dtype=np.float64)
+    h = scale * float(np.median(e)) + floor
+    return 1.0 / (1.0 + (e / h) ** 2)

@@ -24,7 +24,7 @@ def pair():
 
 @pytest.fixture(scope="module")
 def reduced_morph(pair):
-    return mm.morph(pair.source, pair.target, scale="reduced", nodes=150, steps=15, tol=0.0)
+    return mm.morph(pair.source, pair.target, scale="reduced", nodes=150)
 
 
 def test_farthest_point_sample_is_spread_and_unique():
@@ -82,8 +82,8 @@ def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_
     assert r.targets.shape == pair.source.points.shape
     np.testing.assert_allclose(r.frames[0], pair.source.points, atol=1e-9)
     assert r.params["scale_used"] == "reduced" and r.params["nodes_used"] == 150
-    # The sampled nodes' frames are the reduced model's own nodal solution U = Phi x; between
-    # them every vertex moves with the element, so the last frame is near the target everywhere.
+    # Every vertex, model node or not, carries its share of the residual vector, so the last
+    # frame is near the target everywhere.
     assert r.metrics["mean_distance"][-1] < 0.02
     assert r.metrics["mean_distance"][-1] < 0.3 * r.metrics["mean_distance"][0]
 

@@ -1,6 +1,7 @@
 """The ``modalmorph`` command: ``match``, ``morph`` and ``demo``.
 
-Exit codes: 0 success, 2 bad input or parameters (one line on stderr naming the problem).
+Exit codes: 0 success, 1 a batch with failed rows (see its summary.csv), 2 bad input or parameters (one
+line on stderr naming the problem).
 """
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from pathlib import Path
 
 from ..errors import ModalMorphError
 from ..options import CHOICES, DEFAULTS, Options, option_help
+from .cohort import add_batch_parser
 from .labelargs import add_label_options, label_kwargs
 
 #: Flags that do not follow the option's name with dashes.
@@ -94,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="output folder [default: modalmorph-demo]")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     add_engine_options(d)
+    add_batch_parser(sub)
     return parser
 
 
@@ -109,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "morph":
             commands.run_morph(args.source, args.target, args.output, engine_kwargs(args), progress,
                                label_kwargs(args))
+        elif args.command == "batch":
+            from .cohort import run_batch_command
+            return run_batch_command(args, progress)
         else:
             commands.run_demo(args.output, engine_kwargs(args), progress)
     except ModalMorphError as exc:

@@ -107,14 +107,24 @@ def test_manifest_columns_and_errors(tmp_path):
             read_manifest(m)
 
 
+def ring(tmp_path, n):
+    t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    shape = modalmorph.Shape(np.column_stack([np.cos(t), np.sin(t)]) * 40.0, lines=(np.append(np.arange(n), 0),))
+    write_polydata(polydata_from_shape(shape), tmp_path / f"ring{n}.vtp")
+    return f"ring{n}.vtp"
+
+
 def test_memory_estimate_follows_the_engine_plan(tmp_path):
-    src, tgt = write_pair(tmp_path, "p", seed=0)
+    small, big = ring(tmp_path, 60), ring(tmp_path, 4000)
     m = tmp_path / "m.csv"
-    m.write_text(f"id,source,target,element,scale\nd,{src},{tgt},sclaroff,dense\nr,{src},{tgt},sclaroff,reduced\n")
-    dense, reduced = read_manifest(m)
-    # 60 nodes: the dense model is small; the reduced path samples 400 nodes (capped by nothing
-    # here), so its estimate is the larger one, as the engine's plan says.
-    assert estimate_bytes(dense) < estimate_bytes(reduced)
+    m.write_text(f"id,source,target,element,scale\nsmall,{small},{small},axial,dense\n"
+                 f"dense,{big},{big},axial,dense\nauto,{big},{big},axial,\n")
+    small_row, dense_row, auto_row = read_manifest(m)
+    # The engine's dense bar model of 4000 2D nodes: 6 matrices of (8000 dof)^2 doubles, 3.1 GB.
+    assert estimate_bytes(dense_row) == pytest.approx(256 * 2 ** 20 + 6 * 8 * 8000 ** 2, rel=0.02)
+    # Its auto plan takes the sparse reduced path (80 modes): a small fraction of that.
+    assert estimate_bytes(auto_row) < 0.2 * estimate_bytes(dense_row)
+    assert estimate_bytes(small_row) < 260 * 2 ** 20
 
 
 def test_local_cluster_batch_rerun_and_retry(tmp_path, capsys):
@@ -181,12 +191,9 @@ def test_scheduler_address_run(tmp_path):
     worker declares MEMORY, so tasks are placed by their estimate, and a row estimated beyond the
     worker's memory fails alone instead of waiting forever."""
     manifest = write_manifest(tmp_path)
-    ring = np.linspace(0.0, 2.0 * np.pi, 4000, endpoint=False)
-    big = modalmorph.Shape(np.column_stack([np.cos(ring), np.sin(ring)]) * 40.0,
-                           lines=(np.append(np.arange(4000), 0),))
-    write_polydata(polydata_from_shape(big), tmp_path / "big.vtp")
+    big = ring(tmp_path, 4000)
     with manifest.open("a") as fh:
-        fh.write("huge,big.vtp,big.vtp,axial,30,,,dense\n")
+        fh.write(f"huge,{big},{big},axial,30,,,dense\n")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([PYTHON_DIR, os.environ.get("PYTHONPATH", "")]))
     scheduler_file = tmp_path / "scheduler.json"
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",

@@ -1,7 +1,7 @@
 """Cohort throughput: a batch of synthetic pairs on a local Dask cluster of 1 and 2 worker
 processes against the same pairs in one Python loop (same per-row work and files, no Dask).
 
-    python bench/bench_batch.py [--pairs 40] [--kind 2d|3d] [--repeats 1] [--steps 30]
+    python bench/bench_batch.py [--pairs 40] [--kind 2d|3d] [--repeats 1]
 
 Prints a table: wall-clock seconds, pairs per minute, seconds per pair, and the overhead per pair
 against the loop (cluster start-up included, and without it).  Every process uses one BLAS
@@ -31,15 +31,15 @@ from modalmorph.frontends.cohort import read_manifest, run_batch, run_row  # noq
 from modalmorph.io.vtkio import polydata_from_shape, write_polydata  # noqa: E402
 
 
-def write_cohort(folder: Path, pairs: int, kind: str, steps: int) -> Path:
-    """``pairs`` synthetic pairs (different seeds) and their manifest."""
-    rows = [("id", "source", "target", "steps")]
+def write_cohort(folder: Path, pairs: int, kind: str) -> Path:
+    """``pairs`` synthetic pairs (different seeds) and their manifest (engine defaults)."""
+    rows = [("id", "source", "target")]
     for i in range(pairs):
         pair = synthetic.contour_pair(seed=i) if kind == "2d" else synthetic.surface_pair(seed=i)
         src, tgt = folder / f"s{i:03d}.vtp", folder / f"t{i:03d}.vtp"
         write_polydata(polydata_from_shape(pair.source), src)
         write_polydata(polydata_from_shape(pair.target), tgt)
-        rows.append((f"pair{i:03d}", src.name, tgt.name, str(steps)))
+        rows.append((f"pair{i:03d}", src.name, tgt.name))
     manifest = folder / "manifest.csv"
     with manifest.open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
@@ -82,12 +82,11 @@ def main() -> int:
     parser.add_argument("--pairs", type=int, default=40)
     parser.add_argument("--kind", choices=("2d", "3d"), default="2d",
                         help="synthetic contour pairs (60/48 nodes) or surface pairs (150/120 nodes)")
-    parser.add_argument("--steps", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
     work = Path(tempfile.mkdtemp(prefix="bench_batch_"))
     try:
-        manifest = write_cohort(work, args.pairs, args.kind, args.steps)
+        manifest = write_cohort(work, args.pairs, args.kind)
         best: dict = {}
         for r in range(args.repeats):
             runs = {"loop": lambda o: loop(manifest, o), "dask 1 worker": lambda o: batch(manifest, o, 1),
@@ -99,7 +98,7 @@ def main() -> int:
                 key = f"start-up {n}"
                 best[key] = min(best.get(key, float("inf")), startup(n))
         n = args.pairs
-        print(f"{n} {args.kind} pairs, {args.steps} steps max, min of {args.repeats} run(s), {os.cpu_count()} cores\n")
+        print(f"{n} {args.kind} pairs, engine defaults, min of {args.repeats} run(s), {os.cpu_count()} cores\n")
         print("| run | wall s | pairs/min | s per pair | overhead per pair vs loop, s | same without cluster start-up, s |")
         print("|---|---|---|---|---|---|")
         base = best["loop"]

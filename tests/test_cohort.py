@@ -49,11 +49,11 @@ def label_pair(folder: Path) -> tuple[str, str]:
 
 def write_manifest(folder: Path) -> Path:
     """Six rows: four contour pairs (one on bar elements), one label-image pair, one bad row."""
-    rows = [("id", "source", "target", "element", "steps", "label", "target_vertices", "scale")]
+    rows = [("id", "source", "target", "element", "frames", "label", "target_vertices", "scale")]
     for i in range(4):
-        rows.append((f"pair{i}", *write_pair(folder, f"p{i}", seed=i), "axial" if i == 1 else "", "30", "", "", ""))
-    rows.append(("labels", *label_pair(folder), "", "30", "3", "60", ""))
-    rows.append(("broken", "no_such_file.vtp", rows[1][2], "", "30", "", "", ""))
+        rows.append((f"pair{i}", *write_pair(folder, f"p{i}", seed=i), "axial" if i == 1 else "", "8", "", "", ""))
+    rows.append(("labels", *label_pair(folder), "", "8", "3", "60", ""))
+    rows.append(("broken", "no_such_file.vtp", rows[1][2], "", "8", "", "", ""))
     path = folder / "manifest.csv"
     with path.open("w", newline="") as fh:
         csv.writer(fh).writerows(rows)
@@ -135,7 +135,8 @@ def test_local_cluster_batch_rerun_and_retry(tmp_path, capsys):
     assert "no_such_file.vtp: no such file" in s["broken"]["error"]
     labels = json.loads((out / "labels" / "morph.json").read_text())["inputs"]["source_labels"]
     assert labels["label"] == 3 and labels["labels_present"] == [3, 5] and labels["dim"] == 2
-    assert json.loads((out / "pair1" / "morph.json").read_text())["parameters"]["element"] == "axial"
+    params = json.loads((out / "pair1" / "morph.json").read_text())["parameters"]
+    assert params["element"] == "axial" and params["frames"] == 8
     assert (out / "summary.png").stat().st_size > 1000
     stamps = {p: p.stat().st_mtime_ns for p in out.glob("*/row.json")}
     # A rerun does nothing: no cluster, no row touched, the same summary.
@@ -193,7 +194,7 @@ def test_scheduler_address_run(tmp_path):
     manifest = write_manifest(tmp_path)
     big = ring(tmp_path, 4000)
     with manifest.open("a") as fh:
-        fh.write(f"huge,{big},{big},axial,30,,,dense\n")
+        fh.write(f"huge,{big},{big},axial,8,,,dense\n")
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([PYTHON_DIR, os.environ.get("PYTHONPATH", "")]))
     scheduler_file = tmp_path / "scheduler.json"
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",

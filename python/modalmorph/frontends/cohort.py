@@ -213,7 +213,7 @@ def estimate_bytes(row: Row) -> int:
         model = dense_estimate((p.nodes, p.nodes), dim)[1]
     else:
         model = 8.0 * DENSE_COPIES * max(n1, n2) * dim * (AXIAL_MODES + 1)
-    frames = 8.0 * (opts.steps + 1) * n1 * dim * 3  # frames, and the interpolation around them
+    frames = 8.0 * opts.frames * n1 * dim * 3  # frames, and the interpolation around them
     return int(BASE_BYTES + model + frames)
 
 

@@ -632,10 +632,14 @@ def _fsavg(label: str, a: str, b: str, n1: int, n2: int, warp: Warp, pose: Pose,
                         f"fsaverage5 left hemisphere {a} -> {b} ({what})", FSAVERAGE_DATA)
 
 
+@lru_cache(maxsize=None)
+def conte69_subdivided(levels: int) -> tuple[np.ndarray, np.ndarray]:
+    """Conte69 after ``levels`` Loop subdivisions (1: 129,962 vertices)."""
+    return loop_subdivide(*conte69(), levels) if levels else conte69()
+
+
 def _conte(label: str, n1: int, n2: int, warp: Warp, pose: Pose, levels: int = 0) -> Case:
-    P, tris = conte69()
-    if levels:
-        P, tris = loop_subdivide(P, tris, levels)
+    P, tris = conte69_subdivided(levels)
     return surface_case(label, P, P, tris, n1, n2, warp, pose,
                         f"Conte69 midthickness left hemisphere ({len(P)} vertices"
                         f"{', Loop-subdivided' if levels else ''})", CONTE_DATA)
@@ -689,14 +693,35 @@ def case_names() -> list[str]:
     return list(BUILDERS)
 
 
+def _disk_cached(name: str, build: Callable[[], Case]) -> Case:
+    """A large case from bench/.venv/cache when this file has not changed since it was built."""
+    import hashlib
+
+    key = hashlib.sha1(Path(__file__).read_bytes()).hexdigest()[:12]
+    path = bench_data_dir().parent / "cache" / f"{name}-{key}.npz"
+    if path.is_file():
+        z = np.load(path, allow_pickle=False)
+        dim = z["source"].shape[1]
+        mk = lambda p, t: as_shape(p, polys=tuple(t)) if dim == 3 else as_shape(p, lines=(t,))  # noqa: E731
+        return Case(name, mk(z["source"], z["source_cells"]), mk(z["target"], z["target_cells"]),
+                    z["truth"], str(z["notes"]), str(z["data"]), bool(z["symmetric"]))
+    c = build()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez(path, source=c.source.points, source_cells=_triangles(c.source), target=c.target.points,
+             target_cells=_triangles(c.target), truth=c.truth, notes=c.notes, data=c.data,
+             symmetric=c.symmetric)
+    return c
+
+
 @lru_cache(maxsize=None)
 def case(name: str) -> Case:
-    """Build one case by name (cached); :class:`CaseUnavailable` when its data is absent."""
+    """Build one case by name (cached; the large ones on disk too); :class:`CaseUnavailable` when
+    its data is absent."""
     if name in BUILDERS:
         return BUILDERS[name]()
     for n, build in LARGE.items():
         if name == f"conte69-{n // 1000}k":
-            return build()
+            return _disk_cached(name, build)
     raise KeyError(f"unknown case {name!r}; known: {', '.join(case_names())}")
 
 

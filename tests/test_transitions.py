@@ -58,8 +58,7 @@ def test_synthetic_transitions_are_bounded(which, config, contour_pair, surface_
     pair = contour_pair if which == "contour" else surface_pair
     m = mm.morph(pair.source, pair.target, **_options(config, pair.source))
     q = quality(m, pair.source, pair.target)
-    bad = [k for k in failures(q) if k in BOUNDS and not (which == "surface" and k == "final_hausdorff")]
-    assert not bad, q
+    assert not [k for k in failures(q) if k in BOUNDS], q
 
 
 def _sunnybrook():

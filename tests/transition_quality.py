@@ -9,7 +9,8 @@ bounding-box diagonal.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from modalmorph.cells import closest_points
 
 
 def diagonal(points: np.ndarray) -> float:
@@ -31,24 +32,8 @@ def path_deviation(frames: np.ndarray) -> tuple[float, float]:
     return float(excursion.max()), float(beyond.max())
 
 
-def segments_of(shape) -> tuple[np.ndarray, np.ndarray]:
-    """Endpoints (a, b) of the segments of a shape's polylines."""
-    pairs = [np.column_stack([line[:-1], line[1:]]) for line in shape.lines]
-    idx = np.vstack(pairs)
-    return shape.points[idx[:, 0]], shape.points[idx[:, 1]]
-
-
-def distance_to_segments(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    ab = b - a
-    t = np.einsum("pkd,kd->pk", q[:, None] - a[None], ab) / np.maximum(np.sum(ab * ab, axis=1), 1e-300)
-    c = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
-    return np.min(np.linalg.norm(q[:, None] - c, axis=2), axis=1)
-
-
 def final_distances(frame: np.ndarray, target) -> np.ndarray:
-    if target.dim == 2 and target.lines:
-        return distance_to_segments(frame, *segments_of(target))
-    return cKDTree(target.points).query(frame)[0]
+    return closest_points(target, frame).distance
 
 
 def self_intersections(points: np.ndarray, lines) -> int:

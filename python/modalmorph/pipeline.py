@@ -11,6 +11,7 @@ from typing import Callable, Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .cells import CellLocator
 from .fem.axial import bar_edges, bar_matrices
 from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics.energy import modal_energy, stiffness_energy
@@ -228,15 +229,10 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     _tick(progress, 0.75, "dynamics")
     t0 = time.perf_counter()
     S, T, f1 = models.source, models.target, models.frame1
-    Sn, Tn = S.points[models.source_nodes()], T.points[models.target_nodes()]
-    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
-    node_goals, _ = node_targets(Sn, Tn, mm.target_index, radius)
-    goals = np.full(S.points.shape, np.nan)
-    goals[models.source_nodes()] = node_goals
+    goals, confidence, radius = _goals(models, mm, opts)
     body, modes, r = _body(models, opts)
-    target_n = f1.apply(T.points)
-    tree = point_tree(target_n)
-    sol = solve(body, f1.apply(goals), np.ones(S.n), lambda p: target_n[tree.query(p)[1]],
+    on_target = CellLocator(Shape(f1.apply(T.points), T.lines, T.polys))
+    sol = solve(body, f1.apply(goals), confidence, lambda p: on_target.query(p).points,
                 opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
                 opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
     frames = f1.undo(sol.frames)
@@ -254,6 +250,21 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     _tick(progress, 1.0, "done")
     return Morph(frames=frames, times=sol.times, match=result, targets=f1.undo(sol.goals),
                  metrics=metrics, params=params, timings=timings)
+
+
+def _goals(models: _Models, mm: ModalMatch, opts: Options) -> tuple[np.ndarray, np.ndarray, float]:
+    """Goal of every source vertex (input unit; NaN where none is known), its confidence in
+    [0, 1], and the unmatched nodes' neighbourhood radius: the paper's rule at the model nodes
+    (the matched target node, else the neighbourhood estimate, :func:`node_targets`), weight 1."""
+    S, T = models.source, models.target
+    nodes = models.source_nodes()
+    Tn = T.points[models.target_nodes()]
+    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
+    goals = np.full(S.points.shape, np.nan)
+    goals[nodes], _ = node_targets(S.points[nodes], Tn, mm.target_index, radius)
+    confidence = np.zeros(S.n)
+    confidence[nodes] = 1.0
+    return goals, confidence, radius
 
 
 def _body(models: _Models, opts: Options) -> tuple[Body, Modes, int]:

@@ -130,11 +130,13 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
     body : Body
         The source model.
     goals : (n_v, dim) array
-        Goal of every vertex, normalised coordinates; rows of NaN where none is known (they get
-        the closest target point to where the fitted deformation takes them).  Goals must be
-        known at every model node.
+        Goal of every vertex, normalised coordinates; rows of NaN where none is known.
     confidence : (n_v,) array
-        Weight of every goal in [0, 1] (1: trusted).
+        Weight of every goal in [0, 1] (1: trusted).  A goal whose confidence times its robust
+        weight (:func:`modalmorph.dynamics.target.robust_weights`) is below
+        :data:`REGOAL_WEIGHT`, or that is unknown, is replaced by the closest target point to
+        where the fitted deformation (blended with the goal by that product) takes the vertex.
+        The model nodes need known goals of positive confidence (the fit uses them).
     closest : callable
         ``closest(points)``: the closest points of the target to points (p, dim), normalised.
     k, zeta, dt, steps, cx, cv
@@ -153,11 +155,11 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
     filled = np.where(known[:, None], goals, V)
     rigid, U, d, fit = _fit(body, filled, w0)
     miss = np.linalg.norm(U - fit, axis=1)
-    robust = np.zeros(V.shape[0])
-    robust[known] = robust_weights(miss[known])
-    moved = robust < REGOAL_WEIGHT
+    trust = np.zeros(V.shape[0])
+    trust[known] = w0[known] * robust_weights(miss[known])
+    moved = trust < REGOAL_WEIGHT
     if np.any(moved):
-        blend = robust[moved, None] * U[moved] + (1.0 - robust[moved, None]) * fit[moved]
+        blend = trust[moved, None] * U[moved] + (1.0 - trust[moved, None]) * fit[moved]
         ends = rigid.place(np.ones(1), (V[moved] + blend)[None])[0]
         filled = filled.copy()
         filled[moved] = closest(ends)

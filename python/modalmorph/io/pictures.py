@@ -53,7 +53,7 @@ def draw_frames(frames: np.ndarray, target: np.ndarray, path: Path) -> None:
 
 
 def draw_gif(frames: np.ndarray, target: np.ndarray, times: np.ndarray, path: Path) -> None:
-    """An animated GIF of the morph, one picture per frame."""
+    """An animated GIF of the morph, one picture per frame, about 3 s whatever the frame count."""
     plt = _pyplot()
     from PIL import Image
     lo = np.minimum(frames.min(axis=(0, 1)), target.min(axis=0))[:2]
@@ -69,4 +69,4 @@ def draw_gif(frames: np.ndarray, target: np.ndarray, times: np.ndarray, path: Pa
         fig.canvas.draw()
         images.append(Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[:, :, :3].copy()))
         plt.close(fig)
-    images[0].save(path, save_all=True, append_images=images[1:], duration=200, loop=0)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=max(40, 3000 // len(images)), loop=0)

@@ -1,0 +1,67 @@
+"""Interactive speed of paper-size morphs (issue 10.5: <= 200 nodes in under 0.1 s after import).
+
+    python bench/bench_interactive.py [--repeat N]
+
+For each case and element: the whole in-process ``modalmorph.morph`` (default options) and its
+stages (``Morph.timings``), against one bare ``scipy.linalg.eigh(K, M)`` of the source model's
+matrices (``bench_core.bare_eigensolve``), each the minimum of N runs (the machine is shared: the
+minimum is the least disturbed).  "ratio" = morph / bare solve.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO / "python"))
+sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "bench"))
+
+import modalmorph as mm  # noqa: E402
+from modalmorph import synthetic  # noqa: E402
+from bench_core import bare_eigensolve  # noqa: E402
+from test_transitions import dimpled_pair  # noqa: E402
+
+STAGES = ("model", "modes", "matching", "dynamics")
+
+
+def cases():
+    yield "dimpled limacon", *dimpled_pair()
+    c = synthetic.contour_pair(60, 48, seed=1)
+    yield "synthetic contour", c.source, c.target
+    c = synthetic.contour_pair(200, 170, seed=1)
+    yield "synthetic contour", c.source, c.target
+    s = synthetic.surface_pair(120, 100, seed=1)
+    yield "synthetic surface", s.source, s.target
+    s = synthetic.surface_pair(200, 170, seed=1)
+    yield "synthetic surface", s.source, s.target
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    args = parser.parse_args()
+    print("| case | nodes | element | " + " | ".join(f"{s} s" for s in STAGES)
+          + " | morph s | bare eigh s | ratio | frames | < 0.1 s |")
+    print("|---|---|---|" + "---|" * (len(STAGES) + 5))
+    for name, S, T in cases():
+        for element in ("sclaroff", "axial"):
+            mm.morph(S, T, element=element)                      # warm caches and imports
+            best, stages = float("inf"), {}
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                m = mm.morph(S, T, element=element)
+                seconds = time.perf_counter() - t0
+                if seconds < best:
+                    best, stages = seconds, m.timings
+            bare = min(bare_eigensolve(S, element)[0] for _ in range(args.repeat))
+            print(f"| {name} | {S.n}/{T.n} | {element} | "
+                  + " | ".join(f"{stages.get(s, 0.0):.4f}" for s in STAGES)
+                  + f" | {best:.4f} | {bare:.4f} | {best / bare:.1f} | {len(m.times)} | "
+                  f"{'yes' if best < 0.1 else 'no'} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()

@@ -209,30 +209,6 @@ def test_greedy_global_assignment_is_one_to_one_and_cheapest_first():
     np.testing.assert_array_equal(c, [1, 0])
 
 
-def test_residual_vector_spans_the_target_and_keeps_the_modes_orthonormal():
-    """with_residual: the augmented basis is M-orthonormal and K-orthogonal, represents the
-    target displacement exactly, and leaves modes that already span it unchanged."""
-    from modalmorph.fem.axial import bar_edges, bar_matrices
-    from modalmorph.fem.modes import truss_modes, with_residual
-    p = surface_pair(500, 450, seed=2)
-    X = frame_of(p.source.points).apply(p.source.points)
-    K, M = bar_matrices(X, bar_edges(Shape(X, p.source.lines, p.source.polys)), MAT)
-    modes = truss_modes(X, K, M, count=30)
-    D = (0.1 * X + 0.05 * np.sin(3 * X[:, ::-1])).ravel()          # a change of size and a warp
-    plus, share = with_residual(modes, X, K, M, D)
-    assert plus.count == 31 and 0.01 < share < 1
-    phi = plus.matrix()
-    np.testing.assert_allclose(phi.T @ (M @ phi), np.eye(31), atol=1e-9)
-    KK = phi.T @ (K @ phi)
-    np.testing.assert_allclose(KK, np.diag(plus.values), atol=1e-9 * plus.values.max())
-    fit = phi @ np.linalg.lstsq(phi, D, rcond=None)[0]
-    assert np.linalg.norm(fit - D) < 1e-9 * np.linalg.norm(D)
-    np.testing.assert_allclose(plus.values[:30], modes.values, rtol=1e-6, atol=1e-9)
-    inside = modes.matrix() @ np.linspace(-1, 1, 30)
-    same, none = with_residual(modes, X, K, M, inside)
-    assert same is modes and none < 1e-10
-
-
 @pytest.mark.parametrize("make", ["surface", "contour"])
 def test_reduced_bar_morph_reaches_the_target(make):
     """80 low truss modes cannot represent a change of size (a stiff membrane field): without

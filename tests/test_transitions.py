@@ -7,7 +7,6 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import modalmorph as mm
-from modalmorph import synthetic
 from modalmorph.shape import Shape
 from transition_quality import BOUNDS, diagonal, failures, quality
 

@@ -63,7 +63,8 @@ class Morph:
         Where each source node is pulled to (its match, or the neighbourhood estimate).
     metrics : dict
         Per frame (arrays of length n_frames): ``mean_distance`` and ``hausdorff`` (symmetric, over
-        the target's bounding-box diagonal), ``strain_energy`` (dimensionless, see the README);
+        the target's bounding-box diagonal), ``strain_energy`` (of the deformation alone, over E L^dim with L the source's RMS radius,
+        dimensionless; :mod:`modalmorph.dynamics.energy`);
         plus ``matched`` (int) and ``converged`` (bool).
     params : dict
         Every parameter used, JSON-serialisable.

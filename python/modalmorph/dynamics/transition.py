@@ -24,7 +24,7 @@ u(t) = sum_j phi_j d_j xi_j(t) + e xi_e(t).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Callable
 
 import numpy as np
 

@@ -19,7 +19,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PVPYTHON, PVBATCH = Path("/usr/bin/pvpython"), Path("/usr/bin/pvbatch")
-CHECKS = ("loading", "time_steps", "frames", "cache", "match", "bad_input")
+CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input")
 REQUIRED = os.environ.get("MODALMORPH_REQUIRE_PARAVIEW") == "1"
 TIMEOUT = 120
 

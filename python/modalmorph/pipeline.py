@@ -231,8 +231,11 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     S, T, f1 = models.source, models.target, models.frame1
     goals, confidence, radius = _goals(models, mm, opts)
     body, modes, r = _body(models, opts)
-    on_target = CellLocator(Shape(f1.apply(T.points), T.lines, T.polys))
-    sol = solve(body, f1.apply(goals), confidence, lambda p: on_target.query(p).points,
+
+    def on_target(points: np.ndarray) -> np.ndarray:
+        return CellLocator(Shape(f1.apply(T.points), T.lines, T.polys)).query(points).points
+
+    sol = solve(body, f1.apply(goals), confidence, on_target,
                 opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
                 opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
     frames = f1.undo(sol.frames)

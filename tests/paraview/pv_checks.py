@@ -20,7 +20,7 @@ from paraview import servermanager
 import paraview.simple as simple
 from paraview.simple import GetAnimationScene, GetTimeKeeper, LoadPlugin, XMLPolyDataReader
 
-CHECKS = ("loading", "time_steps", "frames", "cache", "match", "bad_input", "render")
+CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "render")
 
 
 def shapes(work: Path) -> dict:
@@ -114,6 +114,18 @@ def check_frames(s: Session) -> None:
     assert displacement.GetNumberOfComponents() == 3
     for name in ("Displacement", "DistanceToTarget", "DistanceToGoal"):
         assert last.GetPointData().GetArray(name) is not None, name
+
+
+def check_frame_count(s: Session) -> None:
+    """The Frames property sets the number of time steps the TimeKeeper sees, evenly spaced."""
+    assert s.morph.Frames == len(s.expected.times)
+    s.morph.Frames = 12
+    s.morph.UpdatePipelineInformation()
+    times = np.asarray(GetTimeKeeper().TimestepValues)
+    assert len(times) == 12 and len(s.morph.TimestepValues) == 12, len(times)
+    np.testing.assert_allclose(np.diff(times), times[-1] / 11)
+    s.morph.Frames = len(s.expected.times)
+    s.morph.UpdatePipelineInformation()
 
 
 def check_cache(s: Session) -> None:

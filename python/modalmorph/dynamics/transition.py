@@ -163,8 +163,7 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
         ends = rigid.place(np.ones(1), (V[moved] + blend)[None])[0]
         filled = filled.copy()
         filled[moved] = closest(ends)
-    weights = np.where(moved, 1.0, w0)
-    rigid, U, d, fit = _fit(body, filled, weights)
+        rigid, U, d, fit = _fit(body, filled, np.where(moved, 1.0, w0))
     e = U - fit
 
     lam_e = float(body.residual_lambda(e)) if np.any(e) else float(body.lam.max())

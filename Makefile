@@ -23,7 +23,7 @@ demo: $(VENV)/.installed
 test: test-pip test-debian test-paraview test-slicer
 
 test-pip: $(VENV)/.installed
-	$(PY) -m pytest -q tests --ignore=tests/slicer --ignore=tests/test_paraview.py
+	$(PY) -m pytest -q tests --ignore=tests/slicer --ignore=tests/test_paraview.py --ignore=tests/test_paraview_labels.py
 
 test-debian:
 	sh tests/debian/setup.sh
@@ -31,7 +31,7 @@ test-debian:
 
 test-paraview: $(VENV)/.installed
 	sh tests/paraview/setup.sh
-	MODALMORPH_REQUIRE_PARAVIEW=1 $(PY) -m pytest -q tests/test_paraview.py
+	MODALMORPH_REQUIRE_PARAVIEW=1 $(PY) -m pytest -q tests/test_paraview.py tests/test_paraview_labels.py
 
 test-slicer:
 	bash tests/slicer/run.sh -q

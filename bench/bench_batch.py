@@ -72,7 +72,7 @@ def startup(workers: int) -> float:
     from distributed import Client, LocalCluster
     t0 = time.perf_counter()
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address="127.0.0.1:0") as cluster, Client(cluster) as client:
         client.wait_for_workers(workers)
     return time.perf_counter() - t0
 

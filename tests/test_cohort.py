@@ -160,7 +160,7 @@ def test_killed_worker_loses_only_its_task(tmp_path):
     out = tmp_path / "out"
     killed = []
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                  dashboard_address=None) as cluster, distributed.Client(cluster) as client:
+                                  dashboard_address="127.0.0.1:0") as cluster, distributed.Client(cluster) as client:
         pids = client.run(os.getpid)
 
         def kill_a_busy_worker(fraction, message):
@@ -198,7 +198,7 @@ def test_scheduler_address_run(tmp_path):
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([PYTHON_DIR, os.environ.get("PYTHONPATH", "")]))
     scheduler_file = tmp_path / "scheduler.json"
     scheduler = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_scheduler", "--host", "127.0.0.1",
-                                  "--port", "0", "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+                                  "--port", "0", "--dashboard-address", "127.0.0.1:0", "--scheduler-file", str(scheduler_file)],
                                  env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     worker = None
     try:
@@ -206,7 +206,7 @@ def test_scheduler_address_run(tmp_path):
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
         worker = subprocess.Popen([sys.executable, "-m", "distributed.cli.dask_worker", address, "--host",
-                                   "127.0.0.1", "--nthreads", "1", "--no-nanny", "--no-dashboard",
+                                   "127.0.0.1", "--nthreads", "1", "--no-nanny", "--dashboard-address", "127.0.0.1:0",
                                    "--memory-limit", "2GB", "--resources", "MEMORY=2e9"],
                                   env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         with distributed.Client(address, timeout="30s") as client:

@@ -349,7 +349,7 @@ def _connect(workers: Optional[int], scheduler: Optional[str], scheduler_file: O
     import psutil
     memory = psutil.virtual_memory().total // n
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, memory_limit=memory, resources={RESOURCE: memory})
+                           dashboard_address="127.0.0.1:0", memory_limit=memory, resources={RESOURCE: memory})
     return Client(cluster), cluster
 
 

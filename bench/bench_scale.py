@@ -58,7 +58,7 @@ def worker_modalmorph(n: int, element: str) -> dict:
     from modalmorph.synthetic import surface_pair
     pair = surface_pair(n, int(0.9 * n), seed=0)
     t0 = time.perf_counter()
-    result = mm.morph(pair.source, pair.target, element=element, steps=20, tol=0.0)
+    result = mm.morph(pair.source, pair.target, element=element, frames=21)
     total = time.perf_counter() - t0
     return {"n": n, "n_target": pair.target.n, "path": f"{element} ({result.params['scale_used']})",
             "total_s": total, "timings": result.timings, "frames": int(len(result.times)),

@@ -80,7 +80,7 @@ def main() -> int:
     parser.add_argument("--target-vertices", type=int, default=400)
     parser.add_argument("--plugin", type=Path, default=REPO / "xml" / "ModalMorph.xml")
     parser.add_argument("--out", type=Path, default=Path("out") / "pvpython_labels")
-    parser.add_argument("--steps", type=int, default=30)
+    parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--screenshot", action="store_true")
     args = parser.parse_args()
     if (args.source is None) != (args.target is None):

@@ -22,7 +22,7 @@ if not PVPYTHON.exists():
 def test_label_images_to_morph_in_paraview(tmp_path):
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "DISPLAY")}
     proc = subprocess.run([str(PVPYTHON), str(REPO / "examples" / "pvpython_labels.py"), "--out", str(tmp_path),
-                           "--steps", "20"], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=900)
+                           "--steps", "200"], env=env, cwd=tmp_path, capture_output=True, text=True, timeout=900)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-4000:]
     surfaces = re.findall(r"surface with (\d+) vertices, centred at \(([-\d.]+), ([-\d.]+), ([-\d.]+)\)", proc.stdout)
     assert len(surfaces) == 2

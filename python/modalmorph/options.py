@@ -102,7 +102,7 @@ class Options:
     cx: float = 0.0
     cv: float = 0.0
     dt: float = 1.0
-    steps: int = 100
+    steps: int = 200
     frames: int = 30
     tol: float = 1e-3
     dim: Optional[int] = None

@@ -18,7 +18,10 @@ swing past its target by up to 100 % (the paper's damping, 0.5-3 % of critical, 
 hundreds of time units); through the lag the ringing of a mode of loaded frequency omega is
 attenuated by |H(i omega)| = (1 + omega^2 tau^2)^(-3/2).  tau is :data:`RAMP_PERIODS` over the
 slowest loaded frequency sqrt(k) (the rigid motion's), which makes that attenuation at most
-:data:`RAMP_ATTENUATION` for every coordinate (:func:`ramp_time`).
+:data:`RAMP_ATTENUATION` (0.13 %) for every coordinate (:func:`ramp_time`).  A faster onset
+(4.5 / sqrt(k), 0.9 %) left ringing of a few hundredths of a pixel on the Sunnybrook contours
+with the paper's damping, enough to cross their pixel-traced zigzags (29 crossings against 13 on
+slice 2 of SC-HF-I-07) and to keep them from settling within 100 time units.
 
 The six-state system z = (xi, xi', p1, p2, p3, 1) is linear and time-invariant, so
 z(t) = exp(A_j t) z(0) exactly (scipy's ``expm``, batched over the coordinates): the state at
@@ -38,7 +41,7 @@ import numpy as np
 from scipy.linalg import expm
 
 #: Load onset time constant times the slowest loaded angular frequency sqrt(k).
-RAMP_PERIODS = 4.5
+RAMP_PERIODS = 9.0
 #: Largest attenuation of a mode's ringing by the onset lag, (1 + RAMP_PERIODS^2)^(-3/2).
 RAMP_ATTENUATION = (1.0 + RAMP_PERIODS ** 2) ** -1.5
 #: Initial state (xi, xi', p1, p2, p3, 1) index of each component.

@@ -334,7 +334,7 @@ def test_bad_input_reports_an_error_and_leaves_no_output(contours, cls, case):
     alg.Update()
     assert alg.GetOutputDataObject(0).GetNumberOfPoints() == contours[0].GetNumberOfPoints()
     alg.SetInputDataObject(1, bad)
-    assert alg.GetExecutive().Update() == 0
+    assert alg.GetExecutive().Update() == 1  # answered, with an empty output: no executive dump
     assert len(errors) == 1 and "Target" in errors[0] and words in errors[0]
     for port in range(alg.GetNumberOfOutputPorts()):
         assert alg.GetOutputDataObject(port).GetNumberOfPoints() == 0

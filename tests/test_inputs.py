@@ -74,8 +74,9 @@ def _cells_one_by_one(cells, n, what="polys", name="s"):
         if not np.issubdtype(c.dtype, np.integer):
             raise ModalMorphError(f"{name}: {what} must hold integer point indices")
         if c.min() < 0 or c.max() >= n:
-            raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(c.max())}, "
-                                  f"but the shape has {n} points")
+            index = int(c.min()) if c.min() < 0 else int(c.max())
+            raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {index}, "
+                                  f"but the shape has {n} points (indices 0 to {n - 1})")
         out.append(c.astype(np.int64))
     return tuple(out)
 

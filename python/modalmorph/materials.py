@@ -1,6 +1,7 @@
 """Isotropic linear elastic materials (SI units) and the constants the elements use."""
 from __future__ import annotations
 
+import numbers
 from dataclasses import dataclass
 
 from .errors import ModalMorphError
@@ -73,5 +74,12 @@ def material_from(name: str = "polyethylene", E: float | None = None, nu: float 
             f"unknown material {name!r}; choose one of {', '.join(sorted(MATERIALS))} "
             "or give E, nu and rho")
     base = MATERIALS[name]
-    return Material(E=float(base.E if E is None else E), nu=float(base.nu if nu is None else nu),
-                    rho=float(base.rho if rho is None else rho))
+    return Material(E=_real("E", base.E if E is None else E), nu=_real("nu", base.nu if nu is None else nu),
+                    rho=_real("rho", base.rho if rho is None else rho))
+
+
+def _real(name: str, value) -> float:
+    """``value`` as a float; anything but a real number (text, complex, bool) is refused."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ModalMorphError(f"material {name} must be a finite number, got {value!r}")
+    return float(value)

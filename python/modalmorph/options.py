@@ -6,6 +6,7 @@ The CLI, the VTK filters, the ParaView XML and the Slicer module all take their 
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import asdict, dataclass, fields
 from typing import Optional, Tuple
 
@@ -110,6 +111,14 @@ class Options:
     nodes: Optional[int] = None
 
     def __post_init__(self) -> None:
+        # numpy scalars (np.int64(50) steps, np.float32(2) k) are numbers like any other: stored as
+        # Python ones, so every check below and the JSON report see int and float.
+        for f in fields(self):
+            value = getattr(self, f.name)
+            plain = (tuple(_plain_number(v) for v in value) if isinstance(value, (tuple, list))
+                     else _plain_number(value))
+            if plain is not value:
+                object.__setattr__(self, f.name, plain)
         _one_of("element", self.element, ELEMENTS)
         _one_of("assignment", self.assignment, ASSIGNMENTS)
         _one_of("mass", self.mass, MASSES)
@@ -196,6 +205,17 @@ def make_options(**kwargs) -> Options:
         except (TypeError, ValueError):
             raise ModalMorphError("damping takes two critical-damping ratios (low, high)") from None
     return Options(**{k: v for k, v in kwargs.items() if v is not None or k in ("sigma", "radius")})
+
+
+def _plain_number(v):
+    """A real number as a Python int or float (numpy's included); anything else unchanged."""
+    if isinstance(v, (bool, int, float, str)) or v is None:
+        return v
+    if isinstance(v, numbers.Integral):
+        return int(v)
+    if isinstance(v, numbers.Real):
+        return float(v)
+    return v
 
 
 def _is_int(v) -> bool:

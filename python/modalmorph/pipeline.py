@@ -25,7 +25,7 @@ from .options import Options, make_options
 from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
-from .shape import Shape, as_shape, infer_dim
+from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
 from .correspond.unmatched import node_targets
 
 Progress = Optional[Callable[[float, str], None]]
@@ -66,23 +66,20 @@ class _Models:
         return np.arange(self.target.n) if self.nodes2 is None else self.nodes2
 
 
-def _points_of(obj) -> np.ndarray:
-    try:
-        return np.asarray(obj.points if isinstance(obj, Shape) else obj, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ModalMorphError(f"points must be a numeric (n, 2) or (n, 3) array ({exc})") from None
+def _points_of(obj, name: str) -> np.ndarray:
+    return real_array(obj.points if isinstance(obj, Shape) else obj, name)
 
 
 def _in_dim(obj, dim: int, name: str) -> Shape:
     if isinstance(obj, Shape):
         return as_shape(Shape(obj.points[:, :dim], obj.lines, obj.polys), name=name)
-    pts = _points_of(obj)
+    pts = _points_of(obj, name)
     return as_shape(pts[:, :dim] if pts.ndim == 2 else pts, name=name)
 
 
 def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Shape]:
     """Validated source and target in one common dimension (constant z counts as 2D)."""
-    p1, p2 = _points_of(source), _points_of(target)
+    p1, p2 = _points_of(source, "source"), _points_of(target, "target")
     for p, name in ((p1, "source"), (p2, "target")):
         if p.size == 0:
             raise ModalMorphError(f"{name} is empty: it has no points")
@@ -112,6 +109,20 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
     return modes, (K, M)
 
 
+def check_stiff(modes: Modes, role: str, element: str) -> None:
+    """Refuse a model with a mechanism: a first elastic eigenvalue that is zero (below 1e-10 of the
+    largest), i.e. a deformation that costs no strain energy.  The morph's time unit and loaded
+    frequencies are set by that eigenvalue, so it would otherwise divide by zero."""
+    values = modes.values
+    first = values[modes.elastic[0]] if modes.elastic.size else 0.0
+    if not first > 1e-10 * float(np.max(np.abs(values))):
+        fix = ("bars on an open mesh or on a mesh of quads can be one: use element='sclaroff', or "
+               "triangulate the mesh (vtkTriangleFilter, ParaView: Triangulate)" if element == "axial"
+               else "check the shape for disconnected or collapsed parts")
+        raise ModalMorphError(f"the {role}'s {element} model is a mechanism: its first elastic "
+                              f"eigenvalue is zero (a deformation without strain energy); {fix}")
+
+
 def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
     """Low-order modes compared by default: enough to tell nodes apart, few enough to be stable
     under resampling and deformation (measured on the synthetic pairs, see the README)."""
@@ -135,6 +146,7 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     if plan.nodes is not None:
         nodes1, nodes2 = farthest_point_sample(X1, plan.nodes), farthest_point_sample(X2, plan.nodes)
         X1, X2 = X1[nodes1], X2[nodes2]
+    check_sampling(X1.shape[0], X2.shape[0])
     sigma = None
     if opts.element == "sclaroff":
         sigma = (opts.sigma / f1.scale if opts.sigma is not None
@@ -146,6 +158,8 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
     _tick(progress, 0.35, "target modes")
     modes2, _ = _modes(T, X2, opts, sigma, plan)
     timings["modes"] = time.perf_counter() - t0
+    for modes, role in ((modes1, "source"), (modes2, "target")):
+        check_stiff(modes, role, opts.element)
     return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2, truss1)
 
 
@@ -322,6 +336,24 @@ def _strain_energy(models: _Models, modes: Modes, r: int, sol: Transition, opts:
     mass = float(np.sum(e * e)) * n / e.shape[0] * r / float(np.sum(phi * phi))
     lam_e = sol.info["residual_lambda"] * modes.values[modes.elastic[0]]
     return modal_energy(modes.values[:r], sol.modal, young) + 0.5 * sol.residual ** 2 * lam_e * mass / young
+
+
+#: Largest share of the way to the goals (RMS over the vertices) a converged morph may leave.
+GOAL_SHARE = 0.5
+
+
+def reached_goal(frames: np.ndarray, goals: np.ndarray, target: np.ndarray, tol: float) -> bool:
+    """The engine's check of its own output before it reports ``converged``: the last frame is
+    within :data:`GOAL_SHARE` of the first frame's RMS distance to the goals, or within ``tol`` x
+    the target's bounding-box diagonal of them.  Settling (the stop test) only shows that the
+    dynamics reached their equilibrium; with too few retained modes that equilibrium can lie far
+    from the goals (a 4-point contour settled 27 % of the diagonal away, further from the target
+    than it started)."""
+    def rms(x: np.ndarray) -> float:
+        return float(np.sqrt(np.mean(np.sum(x * x, axis=-1))))
+
+    start, end = rms(frames[0] - goals), rms(frames[-1] - goals)
+    return end <= max(GOAL_SHARE * start, tol * bbox_diagonal(target))
 
 
 def frame_metrics(frames: np.ndarray, target: np.ndarray, strain_energy: np.ndarray) -> dict:

@@ -1,9 +1,13 @@
 """Result containers returned by :func:`modalmorph.match` and :func:`modalmorph.morph`."""
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .errors import ModalMorphError
 
 
 @dataclass(frozen=True)
@@ -81,7 +85,15 @@ class Morph:
     timings: dict
 
     def at(self, time: float) -> np.ndarray:
-        """The shape at ``time``: clamped to the time range, linear between frames."""
+        """The shape at ``time``: clamped to the time range, linear between frames.
+
+        Raises
+        ------
+        ModalMorphError
+            When ``time`` is not a real number (NaN, a string, a complex number).
+        """
+        if not isinstance(time, numbers.Real) or math.isnan(time):
+            raise ModalMorphError(f"the time must be a real number (or +-inf for the ends), got {time!r}")
         t = float(np.clip(time, self.times[0], self.times[-1]))
         i = int(np.searchsorted(self.times, t, side="right")) - 1
         i = min(max(i, 0), len(self.times) - 1)

@@ -11,8 +11,15 @@ from scipy.spatial import cKDTree
 
 from .errors import ModalMorphError
 
-#: Smallest node count a model can be built on, per dimension.
-MIN_POINTS = {2: 4, 3: 5}
+#: Smallest node count a model is built on, per dimension.  With fewer, the retained modes cannot
+#: represent a change of shape: a 4-point contour ended 27 % of the target's diagonal from its goals
+#: (further from the target than it started), 5-12 points barely approached a dense target, while
+#: 16-20 points reached 3 % and 2 % (synthetic contour pairs, 200 target points).
+MIN_POINTS = {2: 8, 3: 10}
+
+#: Largest ratio of the two models' node counts: modal matching compares like with like, and a
+#: 10-point source matched to a 5,000-point target was scrambled.
+MAX_NODE_RATIO = 20.0
 
 
 @dataclass(frozen=True)
@@ -139,8 +146,10 @@ def _check_range(cells, lo: np.ndarray, hi: np.ndarray, n: int, what: str, name:
     """Raise for the first cell whose smallest (``lo``) or largest (``hi``) index is not in [0, n)."""
     bad = np.flatnonzero((lo < 0) | (hi >= n))
     if len(bad):
-        raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {int(cells[bad[0]].max())}, "
-                              f"but the shape has {n} points")
+        k = int(bad[0])
+        index = int(lo[k]) if lo[k] < 0 else int(hi[k])
+        raise ModalMorphError(f"{name}: a {what[:-1]} refers to point {index}, "
+                              f"but the shape has {n} points (indices 0 to {n - 1})")
 
 
 def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
@@ -156,10 +165,7 @@ def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
         pts, lines, polys = obj.points, obj.lines, obj.polys
     else:
         pts = obj
-    try:
-        pts = np.array(pts, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ModalMorphError(f"{name}: points must be a numeric (n, 2) or (n, 3) array ({exc})") from None
+    pts = real_array(pts, name)
     if pts.ndim != 2 or pts.shape[0] == 0:
         if pts.size == 0:
             raise ModalMorphError(f"{name} is empty: it has no points")
@@ -173,18 +179,80 @@ def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
                               f"({bad.sum()} such points); remove or repair them")
     n, dim = pts.shape
     if n < MIN_POINTS[dim]:
-        raise ModalMorphError(f"{name} has {n} point{'s' if n != 1 else ''}; "
-                              f"a {dim}D model needs at least {MIN_POINTS[dim]}")
+        raise ModalMorphError(f"{name} has {n} point{'s' if n != 1 else ''}; a meaningful {dim}D "
+                              f"model needs at least {MIN_POINTS[dim]} (sample the "
+                              f"{'contour' if dim == 2 else 'surface'} more densely)")
+    _check_range_of_coordinates(pts, name)
     _check_duplicates(pts, name)
     _check_degenerate(pts, name)
     return Shape(points=pts, lines=_as_index_arrays(lines, n, "lines", name),
                  polys=_as_index_arrays(polys, n, "polys", name))
 
 
+#: Largest coordinate magnitude and smallest extent accepted, in the input's unit: the engine
+#: squares raw coordinates (distances, spacings, similarity fits), and sums of squares over a
+#: million points must stay within double precision's range (1e+-308).
+COORDINATE_RANGE = (1e-100, 1e100)
+
+
+def real_array(obj, name: str) -> np.ndarray:
+    """``obj`` as a float64 array; complex, boolean, text or ragged input is refused, not cast."""
+    try:
+        raw = np.asarray(obj)
+    except (TypeError, ValueError) as exc:
+        raise ModalMorphError(f"{name}: points must be a numeric (n, 2) or (n, 3) array "
+                              f"({' '.join(str(exc).split())[:80]})") from None
+    if np.iscomplexobj(raw):
+        raise ModalMorphError(f"{name}: points must be real numbers, got complex ones; pass the real "
+                              "part (np.real) if that is what you mean")
+    if raw.dtype.kind not in "iuf" and raw.size:
+        if raw.dtype.kind == "O":
+            try:
+                raw = np.array(raw.tolist(), dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ModalMorphError(f"{name}: points must be a numeric (n, 2) or (n, 3) array "
+                                      f"({' '.join(str(exc).split())[:80]})") from None
+        else:
+            raise ModalMorphError(f"{name}: points must be a numeric (n, 2) or (n, 3) array, got an "
+                                  f"array of {raw.dtype} ({raw.dtype.kind!r} kind)")
+    return np.array(raw, dtype=np.float64)
+
+
+def _check_range_of_coordinates(pts: np.ndarray, name: str) -> None:
+    """Refuse coordinates too large or a shape too small for squared distances (see
+    :data:`COORDINATE_RANGE`); the extent is computed without squaring."""
+    low, high = COORDINATE_RANGE
+    biggest = float(np.max(np.abs(pts)))
+    extent = float(np.max(pts.max(axis=0) / 2 - pts.min(axis=0) / 2)) * 2
+    if biggest > high:
+        raise ModalMorphError(f"{name}: coordinates up to {biggest:.3g} are beyond the supported "
+                              f"{high:g}; express the shape in a smaller unit (results scale with it)")
+    if extent < low:
+        raise ModalMorphError(f"{name}: the shape spans only {extent:.3g}, below the supported "
+                              f"{low:g}; express it in a larger unit (results scale with it)")
+
+
+def check_sampling(n_source: int, n_target: int) -> None:
+    """Refuse two models whose node counts differ by more than :data:`MAX_NODE_RATIO` times."""
+    few, many = sorted((int(n_source), int(n_target)))
+    if many > MAX_NODE_RATIO * few:
+        denser = "target" if n_target > n_source else "source"
+        raise ModalMorphError(
+            f"the {denser} model has {many} nodes and the other {few}: more than {MAX_NODE_RATIO:g} "
+            f"times as many, too unlike for modal matching; resample the {denser} to a similar "
+            "density (vtkQuadricDecimation, ParaView's Decimate or Resample To Point Cloud) or the "
+            "other more densely")
+
+
 def _check_duplicates(pts: np.ndarray, name: str) -> None:
-    diag = float(np.linalg.norm(pts.max(axis=0) - pts.min(axis=0)))
+    # Relative to the shape's own size (centred and scaled first), so no squared distance under-
+    # or overflows whatever the unit.
+    centre = pts.min(axis=0) / 2 + pts.max(axis=0) / 2
+    half = float(np.max(pts.max(axis=0) / 2 - pts.min(axis=0) / 2))
+    unit = (pts - centre) / half if half > 0 else pts - centre
+    diag = float(np.linalg.norm(unit.max(axis=0) - unit.min(axis=0)))
     tol = 1e-9 * diag if diag > 0 else 0.0
-    pairs = cKDTree(pts).query_pairs(max(tol, np.finfo(float).tiny), output_type="ndarray")
+    pairs = cKDTree(unit).query_pairs(max(tol, np.finfo(float).tiny), output_type="ndarray")
     if len(pairs):
         i, j = (int(v) for v in pairs[0])
         raise ModalMorphError(
@@ -195,7 +263,8 @@ def _check_duplicates(pts: np.ndarray, name: str) -> None:
 
 def _check_degenerate(pts: np.ndarray, name: str) -> None:
     centred = pts - pts.mean(axis=0)
-    s = np.linalg.svd(centred, compute_uv=False)
+    top = float(np.max(np.abs(centred)))
+    s = np.linalg.svd(centred / top if top > 0 else centred, compute_uv=False)
     if s[0] == 0 or s[1] <= 1e-9 * s[0]:
         raise ModalMorphError(f"{name}: all points lie on one line; a contour or surface needs "
                               "points spread in at least two directions")

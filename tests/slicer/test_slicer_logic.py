@@ -323,3 +323,30 @@ def test_cancel_from_the_progress_callback_leaves_the_scene_unchanged(mrml, cont
     with pytest.raises(KeyboardInterrupt):
         logic.MorphLogic().run(source, target, CONTOUR_OPTIONS, progress=cancel)
     assert mrml.node_ids() == before
+
+
+@pytest.mark.parametrize("at", [0.0, 0.5, logic.ENGINE_SHARE, 1.0])
+def test_cancel_at_any_progress_report_leaves_the_scene_unchanged(mrml, contours, at):
+    """Apply cancelled from its progress callback, the very last report (1.0) included."""
+    source = mrml.add_model("source", polydata_from_shape(contours.source))
+    target = mrml.add_model("target", polydata_from_shape(contours.target))
+    before = mrml.node_ids()
+
+    def cancel(fraction, message):
+        if fraction >= at:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        logic.MorphLogic().run(source, target, CONTOUR_OPTIONS, progress=cancel)
+    assert mrml.node_ids() == before
+
+
+@pytest.mark.parametrize("options", [5, "steps=3", [("steps", 3, 4)], {"damping": 5}, {"k": 2 + 1j},
+                                     {"steps": np.float64(2.5)}, {"E": "soft"}])
+def test_any_bad_options_are_one_error_and_leave_the_scene_unchanged(mrml, contours, options):
+    source = mrml.add_model("source", polydata_from_shape(contours.source))
+    target = mrml.add_model("target", polydata_from_shape(contours.target))
+    before = mrml.node_ids()
+    with pytest.raises(modalmorph.ModalMorphError):
+        logic.MorphLogic().run(source, target, options)
+    assert mrml.node_ids() == before

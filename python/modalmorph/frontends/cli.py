@@ -1,12 +1,15 @@
 """The ``modalmorph`` command: ``match``, ``morph`` and ``demo``.
 
-Exit codes: 0 success, 1 a batch with failed rows (see its summary.csv), 2 bad input or parameters (one
-line on stderr naming the problem).
+Exit codes: 0 success; 1 a batch with failed rows (see its summary.csv); 2 bad input, parameters
+or output place (one line on stderr naming the problem; argparse's own errors included); 128 + N
+when stopped by signal N (130 SIGINT, 143 SIGTERM), the previous outputs then unchanged.
 """
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 import typing
 from dataclasses import fields
 from pathlib import Path
@@ -74,9 +77,37 @@ class ProgressBar:
         sys.stderr.flush()
 
 
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse's parser, its usage errors one line on stderr with exit code 2 (argparse prints
+    the whole usage first).  Sub-command parsers are of the same class (argparse's default), so
+    every sub-command gets this."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        sys.stderr.write(f"modalmorph: error: {' '.join(message.split())} "
+                         f"({self.prog} -h lists the options)\n")
+        sys.exit(2)
+
+
+class Interrupted(Exception):
+    """Raised in the main thread by SIGTERM (and SIGHUP), so clean-up code runs as for SIGINT."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal.Signals(signum).name)
+        self.signum = signum
+
+
+def _interrupted(signum: int, frame) -> None:
+    raise Interrupted(signum)
+
+
+def _error(message: str, quiet: bool) -> int:
+    sys.stderr.write(("\n" if not quiet else "") + f"modalmorph: error: {' '.join(message.split())}\n")
+    return 2
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``modalmorph`` command."""
-    parser = argparse.ArgumentParser(
+    parser = ArgumentParser(
         prog="modalmorph",
         description="Physics-based morphing of 2D contours and 3D surfaces (FEM modal matching and "
                     "Lagrange's equation).")
@@ -102,8 +133,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit code."""
-    args = build_parser().parse_args(argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit as exc:  # -h (0) or a usage error (2), already printed
+        return exc.code if isinstance(exc.code, int) else 2
     progress = ProgressBar(args.quiet)
+    handlers = {}
+    if threading.current_thread() is threading.main_thread():
+        handlers = {s: signal.signal(s, _interrupted) for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None))
+                    if s is not None}
     try:
         from . import commands
         if args.command == "match":
@@ -118,11 +156,23 @@ def main(argv: list[str] | None = None) -> int:
         else:
             commands.run_demo(args.output, engine_kwargs(args), progress)
     except ModalMorphError as exc:
-        sys.stderr.write(("\n" if not args.quiet else "") + f"modalmorph: error: {exc}\n")
-        return 2
+        return _error(str(exc), args.quiet)
     except ImportError as exc:
-        sys.stderr.write(f"modalmorph: error: {exc}; install the extras: pip install 'modalmorph[demo]'\n")
-        return 2
+        return _error(f"{exc}; install the extras: pip install 'modalmorph[demo]'", args.quiet)
+    except OSError as exc:
+        where = f"{exc.filename}: " if exc.filename else ""
+        return _error(f"{where}{exc.strerror or exc}", args.quiet)
+    except MemoryError:
+        return _error("out of memory; try --scale reduced or fewer --nodes", args.quiet)
+    except KeyboardInterrupt:
+        _error("interrupted (SIGINT); the previous outputs are unchanged", args.quiet)
+        return 128 + signal.SIGINT
+    except Interrupted as exc:
+        _error(f"interrupted ({exc}); the previous outputs are unchanged", args.quiet)
+        return 128 + exc.signum
+    finally:
+        for s, handler in handlers.items():
+            signal.signal(s, handler)
     return 0
 
 

@@ -9,9 +9,12 @@ import numpy as np
 from ..errors import ModalMorphError
 from ..geometry import point_tree
 from ..pipeline import match, morph
-from ..io.report import morph_report, write_json
-from ..io.vtkio import (add_field_value, add_point_array, morph_frame, polydata_like, read_polydata,
-                    shape_from_polydata, write_polydata, write_pvd)
+from ..io.publish import OutputSet
+from ..io.report import json_text, morph_report
+from ..io.vtkio import (FRAME_FILES, add_field_value, add_point_array, morph_frame, polydata_like,
+                        pvd_outputs, read_polydata, shape_from_polydata, stage_pvd, write_text,
+                        write_vtk_file)
+from ..options import make_options
 
 #: The embedded demo pair (Sunnybrook SC-HF-I-07, slice 3, CC0): end-diastole to end-systole.
 DEMO_CASE = ("SC-HF-I-07", 3)
@@ -43,16 +46,23 @@ def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
 def run_match(source: Path, target: Path, output: Path, options: dict, progress,
               labels: dict | None = None) -> None:
     """``modalmorph match``: the source with point arrays MatchedTarget and MatchAffinity
-    (``labels``: :func:`modalmorph.io.labels.surface_from_labels` options for label images)."""
+    (``labels``: :func:`modalmorph.io.labels.surface_from_labels` options for label images).
+
+    The options and the output place are checked before the inputs are read, and the output is
+    written beside an old one and switched in by one rename (:class:`OutputSet`).
+    """
     if output.suffix.lower() not in (".vtp", ".vtk"):
         raise ModalMorphError(f"{output}: write the match as .vtp or .vtk")
-    src_pd, _, S, T, _ = _read_pair(source, target, options.get("dim"), labels)
-    result = match(S, T, progress=progress, **options)
-    out = polydata_like(src_pd, S.points)
-    add_point_array(out, "MatchedTarget", result.target_index)
-    add_point_array(out, "MatchAffinity", result.affinity)
-    add_field_value(out, "MatchedCount", result.n_matched)
-    write_polydata(out, output)
+    make_options(**options)
+    with OutputSet([output], inputs=(source, target)) as out:
+        src_pd, _, S, T, _ = _read_pair(source, target, options.get("dim"), labels)
+        result = match(S, T, progress=progress, **options)
+        pd = polydata_like(src_pd, S.points)
+        add_point_array(pd, "MatchedTarget", result.target_index)
+        add_point_array(pd, "MatchAffinity", result.affinity)
+        add_field_value(pd, "MatchedCount", result.n_matched)
+        write_vtk_file(pd, out.path(output.name), output)
+        out.commit()
 
 
 def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
@@ -64,17 +74,32 @@ def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
 def run_morph(source: Path, target: Path, output: Path, options: dict, progress,
               labels: dict | None = None):
     """``modalmorph morph``: OUT.pvd with one .vtp per frame, and OUT.json with the report (with
-    each label image's extraction under ``inputs.source_labels`` / ``inputs.target_labels``)."""
+    each label image's extraction under ``inputs.source_labels`` / ``inputs.target_labels``).
+
+    The three are one output set: checked before the work, switched in together.
+    """
     if output.suffix.lower() != ".pvd":
         raise ModalMorphError(f"{output}: write the morph as a .pvd collection")
+    make_options(**options)
+    with pvd_outputs(output, inputs=(source, target), extra=(output.with_suffix(".json"),)) as out:
+        found = _stage_morph(out, source, target, output, options, progress, labels)
+        out.commit()
+    return found
+
+
+def _stage_morph(out: OutputSet, source: Path, target: Path, output: Path, options: dict, progress,
+                 labels: dict | None = None):
+    """Morph ``source`` into ``target`` and write the collection ``output`` and its report into the
+    open set ``out``; returns the morph and both shapes."""
     src_pd, _, S, T, infos = _read_pair(source, target, options.get("dim"), labels)
     result = morph(S, T, progress=progress, **options)
-    write_pvd(output, morph_frames(src_pd, result, T.points), result.times)
+    stage_pvd(out, output, morph_frames(src_pd, result, T.points), result.times)
     report = morph_report(result, str(source), str(target), S.n, T.n)
     for name, info in zip(("source_labels", "target_labels"), infos):
         if info is not None:
             report["inputs"][name] = info
-    write_json(report, output.with_suffix(".json"))
+    path = output.with_suffix(".json")
+    write_text(out.path(path.name), json_text(report), path)
     return result, S, T
 
 
@@ -82,28 +107,52 @@ def demo_inputs(folder: Path) -> tuple[Path, Path]:
     """Write the embedded demo contours (every DEMO_STRIDE-th point) into ``folder``."""
     from ..shape import Shape
     from ..io.vtkio import polydata_from_shape
-    case, sl = DEMO_CASE
-    base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"
     paths = []
-    for phase in ("ED", "ES"):
-        with resources.as_file(base / f"slice{sl:02d}_{phase}.vtp") as p:
-            pts = shape_from_polydata(read_polydata(p), name=phase).points[::DEMO_STRIDE]
+    for phase, pts in zip(("ED", "ES"), _demo_points()):
         n = len(pts)
-        out = folder / f"{case}_slice{sl:02d}_{phase}.vtp"
-        write_polydata(polydata_from_shape(Shape(pts, lines=(np.append(np.arange(n), 0),))), out)
+        out = folder / _demo_name(phase)
+        write_vtk_file(polydata_from_shape(Shape(pts, lines=(np.append(np.arange(n), 0),))), out)
         paths.append(out)
     return paths[0], paths[1]
 
 
+def _demo_points() -> list:
+    case, sl = DEMO_CASE
+    base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"
+    points = []
+    for phase in ("ED", "ES"):
+        with resources.as_file(base / f"slice{sl:02d}_{phase}.vtp") as p:
+            points.append(shape_from_polydata(read_polydata(p), name=phase).points[::DEMO_STRIDE])
+    return points
+
+
+def _demo_name(phase: str) -> str:
+    case, sl = DEMO_CASE
+    return f"{case}_slice{sl:02d}_{phase}.vtp"
+
+
+#: What ``modalmorph demo`` writes in its folder, besides ``morph_frames/``.
+DEMO_FILES = ("morph.pvd", "morph.json", "matches.png", "shapes.png", "morph.gif")
+
+
 def run_demo(folder: Path, options: dict, progress) -> None:
-    """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures."""
+    """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures.
+
+    Everything is written into a staging folder and switched in at the end, so a bad option or
+    any failure leaves ``folder`` as it was (and does not create it).
+    """
     from ..io.pictures import draw_frames, draw_gif, draw_matches
-    folder.mkdir(parents=True, exist_ok=True)
-    source, target = demo_inputs(folder)
-    result, S, T = run_morph(source, target, folder / "morph.pvd", options, progress)
-    draw_matches(S.points, T.points, result.match.target_index, folder / "matches.png")
-    draw_frames(result.frames, T.points, folder / "shapes.png")
-    draw_gif(result.frames, T.points, result.times, folder / "morph.gif")
+    make_options(**options)
+    if folder.exists() and not folder.is_dir():
+        raise ModalMorphError(f"{folder} is a file; the demo writes a folder: choose another -o")
+    files = [folder / name for name in (_demo_name("ED"), _demo_name("ES"), *DEMO_FILES)]
+    with OutputSet(files, folder=folder / "morph_frames", folder_entries=FRAME_FILES) as out:
+        source, target = demo_inputs(out.path(""))
+        result, S, T = _stage_morph(out, source, target, folder / "morph.pvd", options, progress)
+        draw_matches(S.points, T.points, result.match.target_index, out.path("matches.png"))
+        draw_frames(result.frames, T.points, out.path("shapes.png"))
+        draw_gif(result.frames, T.points, result.times, out.path("morph.gif"))
+        out.commit()
     print(f"{result.match.n_matched} of {S.n} source nodes matched; {len(result.times)} frames; "
           f"final mean distance {100 * result.metrics['mean_distance'][-1]:.2f}% of the target's size")
     print(f"wrote {folder}/morph.pvd, morph.json, matches.png, shapes.png, morph.gif")

@@ -3,7 +3,7 @@
 Both take two vtkPolyData inputs, port 0 ``Source`` and port 1 ``Target``. Every engine option is a
 ``Set<Name>`` / ``Get<Name>`` pair (see :data:`PROPERTIES`); the ServerManager XML in ``xml/``
 calls the same methods. These classes only translate between VTK and arrays and call
-:func:`modalmorph.match` / :func:`modalmorph.morph`: bad input is reported as a VTK error (the
+:func:`modalmorph.match` / :func:`modalmorph.morph`: bad input is reported as one VTK error (the
 output window, or the algorithm's ``ErrorEvent`` observers) and leaves the outputs empty; no
 exception escapes a pipeline request.
 
@@ -179,11 +179,16 @@ class _ShapePairFilter(VTKPythonAlgorithmBase):
             vtkOutputWindow.GetInstance().DisplayErrorText(f"ERROR: {text}\n")
 
     def _fail(self, exc: Exception, out_info) -> int:
-        """Report ``exc``, empty every output and signal failure to the executive."""
+        """Report ``exc`` (one message) and empty every output.
+
+        The request is answered as done (1): a failure status makes the executive print a second,
+        ten-line error of its own (the request's whole vtkInformation), and the empty output
+        already tells downstream filters there is nothing to show.
+        """
         self._report(exc)
         for port in range(self.GetNumberOfOutputPorts()):
             vtkPolyData.GetData(out_info, port).Initialize()
-        return 0
+        return 1
 
 
 class ModalMatchFilter(_ShapePairFilter):

@@ -5,12 +5,12 @@ import json
 import math
 import os
 import platform
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import scipy
 
+from ..errors import ModalMorphError
 from ..results import Morph
 
 
@@ -63,14 +63,20 @@ def morph_report(morph: Morph, source: str, target: str, n_source: int, n_target
     })
 
 
+def json_text(data: dict) -> str:
+    """The JSON text of ``data``, refusing NaN and infinity."""
+    return json.dumps(data, indent=1, allow_nan=False)
+
+
 def write_json(data: dict, path: str | os.PathLike) -> None:
-    """Write JSON atomically, refusing NaN and infinity."""
+    """Write JSON atomically (one rename, permissions from the umask), refusing NaN and infinity."""
+    from .publish import OutputSet
+
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(suffix=".json", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(data, fh, indent=1, allow_nan=False)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    text = json_text(data)
+    with OutputSet([path]) as out:
+        try:
+            out.path(path.name).write_text(text, encoding="utf-8")
+        except OSError as exc:
+            raise ModalMorphError(f"{path}: could not write the file ({exc.strerror})") from None
+        out.commit()

@@ -4,20 +4,25 @@ Only this module and the VTK algorithm adapters import VTK; the numerical core n
 """
 from __future__ import annotations
 
+import codecs
 import os
-import tempfile
+import re
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
 import numpy as np
 from vtkmodules.util.numpy_support import numpy_to_vtk, vtk_to_numpy
 from vtkmodules.vtkCommonCore import vtkDoubleArray, vtkIntArray, vtkPoints, vtkStringArray
+from vtkmodules.vtkCommonMisc import vtkErrorCode
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 
 from ..errors import ModalMorphError
 from ..geometry import nearest_distances, point_tree
 from ..results import Morph
 from ..shape import Shape, as_shape, infer_dim
+from .isolated import read_isolated
+from .messages import vtk_messages
+from .publish import OutputSet
 
 #: File endings :func:`read_polydata` understands.
 READABLE = (".vtp", ".vtk", ".stl", ".ply", ".obj", ".csv", ".txt")
@@ -157,7 +162,15 @@ def read_polydata(path: str | os.PathLike) -> vtkPolyData:
     """Read a surface or contour: .vtp, .vtk, .stl, .ply, .obj, or a .csv/.txt point list.
 
     A point list holds one point per line, 2 or 3 numbers separated by commas or white space
-    (a non-numeric first line is taken as a header); it becomes a polydata of vertices.
+    (a non-numeric first line is taken as a header; UTF-8 with or without a byte-order mark,
+    UTF-16 with one, or Latin-1); it becomes a polydata of vertices.  The VTK readers run where
+    a crash on a corrupt file cannot take this process down (:mod:`modalmorph.io.isolated`), and
+    their messages become the one line of the error.
+
+    Raises
+    ------
+    ModalMorphError
+        When the file is missing, of an unknown type, unreadable, corrupt or empty.
     """
     path = Path(path)
     ext = path.suffix.lower()
@@ -165,8 +178,15 @@ def read_polydata(path: str | os.PathLike) -> vtkPolyData:
         raise ModalMorphError(f"{path}: no such file")
     if ext not in READABLE:
         raise ModalMorphError(f"{path}: unsupported file type {ext!r}; use one of {', '.join(READABLE)}")
+    if not os.access(path, os.R_OK):
+        raise ModalMorphError(f"{path}: not readable (permission denied)")
     if ext in (".csv", ".txt"):
         return polydata_from_shape(_read_point_list(path))
+    return read_isolated(lambda: _run_reader(path, ext), str(path))
+
+
+def _run_reader(path: Path, ext: str):
+    """Run the VTK reader of ``ext`` on ``path``: (its output, an error text or None)."""
     if ext == ".vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataReader as Reader
     elif ext == ".vtk":
@@ -180,14 +200,39 @@ def read_polydata(path: str | os.PathLike) -> vtkPolyData:
     reader = Reader()
     reader.SetFileName(str(path))
     reader.Update()
-    out = reader.GetOutput()
-    if out is None or not out.IsA("vtkPolyData") or out.GetNumberOfPoints() == 0:
-        raise ModalMorphError(f"{path}: could not read a non-empty polydata from it")
-    return out
+    code = reader.GetErrorCode()
+    return reader.GetOutput(), (_code_text(code) if code else None)
+
+
+def _code_text(code: int) -> str:
+    """A VTK error code in words: ``PrematureEndOfFileError`` -> ``premature end of file``."""
+    if code == vtkErrorCode.OutOfDiskSpaceError:
+        return "the disk is full or the file too large"
+    name = vtkErrorCode.GetStringFromErrorCode(code).removesuffix("Error")
+    return re.sub(r"(?<!^)([A-Z])", r" \1", name).lower() or "VTK error"
+
+
+
+def _decoded(path: Path) -> str:
+    """The text of a point list: UTF-8 (with or without a byte-order mark), UTF-16 with its
+    byte-order mark, else Latin-1 (a header in a legacy encoding); binary data is refused."""
+    data = path.read_bytes()
+    if data.startswith((codecs.BOM_UTF16_LE, codecs.BOM_UTF16_BE)):
+        try:
+            return data.decode("utf-16")
+        except UnicodeDecodeError:
+            raise ModalMorphError(f"{path}: not valid UTF-16 text; save the point list as UTF-8") from None
+    if b"\x00" in data:
+        raise ModalMorphError(f"{path}: holds binary data, not a text list of points; save it as "
+                              "text (UTF-8), one point per line")
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return data.decode("latin-1")
 
 
 def _read_point_list(path: Path) -> Shape:
-    text = path.read_text().replace(",", " ").splitlines()
+    text = _decoded(path).replace(",", " ").splitlines()
     rows = [line.split() for line in text if line.strip() and not line.lstrip().startswith("#")]
     if rows:
         try:
@@ -197,7 +242,7 @@ def _read_point_list(path: Path) -> Shape:
     try:
         pts = np.array([[float(v) for v in r] for r in rows], dtype=np.float64)
     except ValueError as exc:
-        raise ModalMorphError(f"{path}: not a list of numbers ({exc})") from None
+        raise ModalMorphError(f"{path}: not a list of numbers ({_short(exc)})") from None
     if pts.size == 0:
         raise ModalMorphError(f"{path} is empty: it has no points")
     if pts.ndim != 2 or pts.shape[1] not in (2, 3):
@@ -205,9 +250,13 @@ def _read_point_list(path: Path) -> Shape:
     return Shape(points=pts)
 
 
-def write_polydata(pd: vtkPolyData, path: str | os.PathLike) -> None:
-    """Write a polydata atomically (.vtp XML binary, .vtk legacy, .stl or .ply by the ending)."""
-    path = Path(path)
+def _short(exc: Exception, limit: int = 80) -> str:
+    """An exception's text on one line, at most ``limit`` characters."""
+    text = " ".join(str(exc).split())
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _writer(path: Path):
     ext = path.suffix.lower()
     if ext == ".vtp":
         from vtkmodules.vtkIOXML import vtkXMLPolyDataWriter as Writer
@@ -219,58 +268,94 @@ def write_polydata(pd: vtkPolyData, path: str | os.PathLike) -> None:
         from vtkmodules.vtkIOPLY import vtkPLYWriter as Writer
     else:
         raise ModalMorphError(f"{path}: cannot write {ext!r}; use .vtp, .vtk, .stl or .ply")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=ext, dir=path.parent)
-    os.close(fd)
-    try:
-        writer = Writer()
-        writer.SetFileName(tmp)
-        writer.SetInputData(pd)
-        if not writer.Write():
-            raise ModalMorphError(f"{path}: VTK could not write the file")
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    return Writer()
 
 
-def write_pvd(path: str | os.PathLike, frames: list[vtkPolyData], times: np.ndarray) -> list[Path]:
-    """Write a ParaView collection: ``path`` (.pvd) and one .vtp per frame in ``<stem>_frames/``.
+def write_vtk_file(pd: vtkPolyData, path: Path, name: Path | None = None) -> None:
+    """Write ``pd`` to ``path`` with the VTK writer of its ending, VTK's messages collected.
 
-    The frames are written to a temporary folder first, so an error leaves no partial collection.
+    ``name`` is the output named in an error (the final path, when ``path`` is staged).
     """
+    writer = _writer(path)
+    writer.SetFileName(str(path))
+    writer.SetInputData(pd)
+    with vtk_messages() as messages:
+        ok = writer.Write()
+    code = writer.GetErrorCode()
+    if not ok or code or messages.error():
+        reason = _code_text(code) if code else (messages.error() or "VTK could not write it")
+        raise ModalMorphError(f"{name or path}: could not write the file ({reason}); free some "
+                              "space or choose another output place")
+
+
+def write_polydata(pd: vtkPolyData, path: str | os.PathLike, inputs: tuple = ()) -> None:
+    """Write a polydata atomically (.vtp XML binary, .vtk legacy, .stl or .ply by the ending).
+
+    The new file replaces an old one in one rename (:class:`modalmorph.io.publish.OutputSet`);
+    ``inputs`` are files it must not overwrite.
+    """
+    path = Path(path)
+    _writer(path)
+    with OutputSet([path], inputs=inputs) as out:
+        write_vtk_file(pd, out.path(path.name), path)
+        out.commit()
+
+
+#: Names of the frame files in a collection's ``<stem>_frames/`` folder.
+FRAME_FILES = r"frame_\d{4,}\.vtp"
+
+
+def pvd_outputs(path: str | os.PathLike, inputs: tuple = (), extra: tuple = ()) -> OutputSet:
+    """The :class:`~modalmorph.io.publish.OutputSet` of a ParaView collection: ``path`` (.pvd),
+    its ``<stem>_frames/`` folder and the ``extra`` files beside it (a report), not yet open."""
     path = Path(path)
     if path.suffix.lower() != ".pvd":
         raise ModalMorphError(f"{path}: a morph is written as a .pvd collection")
-    folder = path.parent / f"{path.stem}_frames"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    staging = Path(tempfile.mkdtemp(prefix=f".{path.stem}_", dir=path.parent))
-    try:
-        names = []
-        for i, frame in enumerate(frames):
-            name = f"frame_{i:04d}.vtp"
-            write_polydata(frame, staging / name)
-            names.append(name)
-        lines = ['<?xml version="1.0"?>',
-                 '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
-                 "  <Collection>"]
-        for t, name in zip(times, names):
-            lines.append(f'    <DataSet timestep={quoteattr(repr(float(t)))} group="" part="0" '
-                         f'file={quoteattr(folder.name + "/" + name)}/>')
-        lines += ["  </Collection>", "</VTKFile>", ""]
-        (staging / "collection.pvd").write_text("\n".join(lines))
-        if folder.exists():
-            for old in folder.glob("frame_*.vtp"):
-                old.unlink()
-            folder.rmdir()
-        (staging / "collection.pvd").replace(path)
-        staging.rename(folder)
-    finally:
-        if staging.exists():
-            for f in staging.iterdir():
-                f.unlink()
-            staging.rmdir()
+    return OutputSet([path, *map(Path, extra)], folder=path.parent / f"{path.stem}_frames",
+                     folder_entries=FRAME_FILES, inputs=inputs)
+
+
+def stage_pvd(out: OutputSet, path: str | os.PathLike, frames: list[vtkPolyData],
+              times: np.ndarray) -> list[Path]:
+    """Write a collection into the open set ``out`` of :func:`pvd_outputs`; returns the frame files'
+    final paths (in place once ``out`` is committed)."""
+    path = Path(path)
+    folder = out.folder
+    names = []
+    for i, frame in enumerate(frames):
+        name = f"frame_{i:04d}.vtp"
+        write_vtk_file(frame, out.path(f"{folder.name}/{name}"), path)
+        names.append(name)
+    lines = ['<?xml version="1.0"?>',
+             '<VTKFile type="Collection" version="0.1" byte_order="LittleEndian">',
+             "  <Collection>"]
+    for t, name in zip(times, names):
+        lines.append(f'    <DataSet timestep={quoteattr(repr(float(t)))} group="" part="0" '
+                     f'file={quoteattr(folder.name + "/" + name)}/>')
+    lines += ["  </Collection>", "</VTKFile>", ""]
+    write_text(out.path(path.name), "\n".join(lines), path)
     return [folder / n for n in names]
+
+
+def write_text(path: Path, text: str, name: Path | None = None) -> None:
+    """Write ``text`` to a new file (created with the umask); an OS error names ``name``."""
+    try:
+        with open(path, "x", encoding="utf-8") as fh:
+            fh.write(text)
+    except OSError as exc:
+        raise ModalMorphError(f"{name or path}: could not write the file ({exc.strerror}); free some "
+                              "space or choose another output place") from None
+
+
+def write_pvd(path: str | os.PathLike, frames: list[vtkPolyData], times: np.ndarray,
+              inputs: tuple = ()) -> list[Path]:
+    """Write a ParaView collection: ``path`` (.pvd) and one .vtp per frame in ``<stem>_frames/``.
+
+    The whole collection is written beside the old one and switched in at once
+    (:class:`~modalmorph.io.publish.OutputSet`): an error or an interruption leaves the old
+    collection as it was, never a mix.
+    """
+    with pvd_outputs(path, inputs) as out:
+        files = stage_pvd(out, path, frames, times)
+        out.commit()
+    return files

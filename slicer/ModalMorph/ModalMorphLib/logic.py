@@ -109,7 +109,11 @@ class MorphLogic:
             On bad input (wrong node types, empty or degenerate models, an unknown or invalid
             option, a scene without the sequence classes). The scene is then left as it was.
         """
-        options = dict(options or {})
+        try:
+            options = dict(options or {})
+        except (TypeError, ValueError):
+            raise modalmorph.ModalMorphError(f"options must be a mapping of option names to values, "
+                                             f"got {type(options).__name__}") from None
         make_options(**options)
         scene = _checked_scene(source_node, target_node)
         source_pd, target_pd = world_polydata(source_node), world_polydata(target_node)
@@ -120,12 +124,14 @@ class MorphLogic:
         morph = modalmorph.morph(source, target, progress=_scaled(report, 0.0, ENGINE_SHARE), **options)
         base = f"{source_node.GetName()} to {target_node.GetName()}"
         report(ENGINE_SHARE, "Writing the sequence")
+        # Everything that can still fail, the last progress report (a cancel) included, runs where
+        # a failure removes the nodes added so far: a failed Apply leaves the scene as it was.
         with _restored_on_error(scene):
             match_model = add_match_model(scene, source_pd, morph, f"{base} match")
             sequence = add_sequence(scene, source_pd, morph, f"{base} morph")
             browser = add_browser(scene, sequence, f"{base} browser")
-        report(1.0, f"Done: {len(morph.times)} frames, {morph.match.n_matched} of {source.n} "
-                    "nodes matched")
+            report(1.0, f"Done: {len(morph.times)} frames, {morph.match.n_matched} of {source.n} "
+                        "nodes matched")
         return MorphNodes(match_model=match_model, sequence=sequence, browser=browser, morph=morph)
 
 
@@ -193,10 +199,15 @@ def _restored_on_error(scene) -> Iterator[None]:
     try:
         yield
     except BaseException:
-        for node_id in reversed([i for i in _node_ids(scene) if i not in before]):
-            node = scene.GetNodeByID(node_id)
-            if node is not None:
-                scene.RemoveNode(node)
+        # Browsers go first: a browser whose proxy node is removed makes the Sequences logic
+        # create a new proxy (with display and storage nodes) at once.  A second pass removes
+        # anything created while the first one ran.
+        for _ in range(2):
+            added = [scene.GetNodeByID(i) for i in reversed(_node_ids(scene)) if i not in before]
+            for node in sorted((n for n in added if n is not None),
+                               key=lambda n: not n.IsA("vtkMRMLSequenceBrowserNode")):
+                if node.GetScene() is not None:
+                    scene.RemoveNode(node)
         raise
 
 

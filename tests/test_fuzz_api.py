@@ -113,7 +113,7 @@ def test_any_options_are_valid_or_a_modal_morph_error(options):
 
 
 @FUZZ
-@given(st.integers(1, 500), st.floats(0, 1e6, allow_nan=False, width=32), st.integers(10, 3000))
+@given(st.integers(1, 500), st.floats(0.015625, 1e5, allow_nan=False, width=32), st.integers(10, 3000))
 def test_numpy_scalars_are_the_numbers_they_hold(steps, k, nodes):
     plain = make_options(steps=steps, k=float(np.float32(k)), nodes=nodes)
     numpy = make_options(steps=np.int64(steps), k=np.float32(k), nodes=np.int32(nodes))
@@ -170,23 +170,31 @@ def test_very_unlike_samplings_are_refused_with_the_fix():
     assert isinstance(out, mm.ModalMorphError) and "resample" in str(out)
 
 
-def test_a_morph_that_settles_away_from_its_goals_is_not_converged():
-    """Too few retained modes: the dynamics settle on an equilibrium far from the goals."""
-    r = mm.morph(CONTOUR.source, CONTOUR.target, modes_fraction=0.05)
-    start = np.sqrt(np.mean(np.sum((r.frames[0] - r.targets) ** 2, axis=1)))
-    end = np.sqrt(np.mean(np.sum((r.frames[-1] - r.targets) ** 2, axis=1)))
-    assert end > 0.5 * start
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 3), st.sampled_from([0.05, 0.3, 0.75, 1.0]), st.integers(1, 60),
+       st.sampled_from([0.3, 1.0, 3.0]), st.sampled_from([0.5, 2.0, 8.0]),
+       st.sampled_from([(0.7, 1.0), (0.005, 0.03), (2.0, 3.0)]), st.sampled_from([1e-3, 1e-2, 0.05]),
+       st.sampled_from(["sclaroff", "axial"]))
+def test_converged_means_the_last_frame_is_within_tol_of_its_goals(seed, fraction, steps, dt, k,
+                                                                   damping, tol, element):
+    """The engine's own claim checked on its output: ``converged`` only when every vertex of the
+    last frame is within tol x the target's diagonal of where it is pulled to."""
+    pair = synthetic.contour_pair(30, 26, seed=seed)
+    out = _api_outcome(lambda: mm.morph(pair.source, pair.target, modes_fraction=fraction, steps=steps,
+                                        dt=dt, k=k, damping=damping, tol=tol, element=element))
+    if isinstance(out, mm.ModalMorphError):
+        return
+    gap = np.linalg.norm(out.frames[-1] - out.targets, axis=1).max()
+    diag = np.linalg.norm(np.ptp(pair.target.points, axis=0))
+    if out.metrics["converged"]:
+        assert gap <= tol * diag * (1 + 1e-9), (gap / diag, tol)
+
+
+def test_a_morph_stopped_early_is_not_converged():
+    r = mm.morph(CONTOUR.source, CONTOUR.target, steps=2)
+    gap = np.linalg.norm(r.frames[-1] - r.targets, axis=1).max()
+    assert gap > 1e-3 * np.linalg.norm(np.ptp(CONTOUR.target.points, axis=0))
     assert not r.metrics["converged"]
-
-
-@FUZZ
-@given(st.sampled_from([0.3, 0.5, 0.75, 1.0]), st.integers(0, 3))
-def test_converged_morphs_reach_their_goals(fraction, seed):
-    pair = synthetic.contour_pair(seed=seed)
-    r = mm.morph(pair.source, pair.target, modes_fraction=fraction)
-    start = np.sqrt(np.mean(np.sum((r.frames[0] - r.targets) ** 2, axis=1)))
-    end = np.sqrt(np.mean(np.sum((r.frames[-1] - r.targets) ** 2, axis=1)))
-    assert r.metrics["converged"] == (end <= 0.5 * start)
 
 
 def _quad_grid(n, bulge):

@@ -26,7 +26,7 @@ from modalmorph.io.vtkio import polydata_from_shape, read_polydata, write_polyda
 CONTOUR = synthetic.contour_pair(seed=1)
 ENV = dict(os.environ, PYTHONPATH=str(Path(mm.__file__).parents[1]))
 #: Many frames, so that writing takes long enough to be interrupted in the middle.
-LONG = ("--steps", "400", "--tol", "0", "--quiet")
+LONG = ("--frames", "400", "--quiet")
 
 
 def command(*args):
@@ -75,7 +75,7 @@ def wait_for_frames(folder: Path, at_least: int, proc, timeout: float = 120) -> 
 def old_set(tmp_path, inputs):
     """A collection written before, with a different frame count from the LONG one."""
     out = tmp_path / "out.pvd"
-    assert main(["morph", *map(str, inputs), "-o", str(out), "--quiet", "--steps", "30"]) == 0
+    assert main(["morph", *map(str, inputs), "-o", str(out), "--quiet", "--frames", "30"]) == 0
     return out, collection(out)
 
 
@@ -104,7 +104,7 @@ def test_a_killed_writer_leaves_the_old_set_and_its_staging_is_removed_next_time
     proc.communicate(timeout=60)
     assert collection(out) == before
     assert len(staging_left(tmp_path)) == 1  # SIGKILL: nothing can clean up ...
-    assert main(["morph", *map(str, inputs), "-o", str(out), "--quiet", "--steps", "12", "--tol", "0"]) == 0
+    assert main(["morph", *map(str, inputs), "-o", str(out), "--quiet", "--frames", "12"]) == 0
     assert staging_left(tmp_path) == []      # ... until the next run writing there
     assert collection(out)["count"] != before["count"]
 
@@ -115,15 +115,15 @@ def test_concurrent_writers_of_one_output_all_succeed_and_leave_one_whole_set(tm
     """Four writers of one output, started together and switching in at about the same moment,
     over an old set of as many frames (each writer removes it in turn)."""
     out = tmp_path / "out.pvd"
-    steps = ("--steps", "200", "--tol", "0", "--quiet")
-    assert main(["morph", *map(str, inputs), "-o", str(out), *steps]) == 0
-    procs = [subprocess.Popen(command("morph", *inputs, "-o", out, *steps), env=ENV,
+    frames = ("--frames", "200", "--quiet")
+    assert main(["morph", *map(str, inputs), "-o", str(out), *frames]) == 0
+    procs = [subprocess.Popen(command("morph", *inputs, "-o", out, *frames), env=ENV,
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
              for _ in range(4)]
     for p in procs:
         _, err = p.communicate(timeout=300)
         assert p.returncode == 0, err
-    assert collection(out)["count"] == 201
+    assert collection(out)["count"] == 200
     assert staging_left(tmp_path) == []
 
 

@@ -338,24 +338,6 @@ def _strain_energy(models: _Models, modes: Modes, r: int, sol: Transition, opts:
     return modal_energy(modes.values[:r], sol.modal, young) + 0.5 * sol.residual ** 2 * lam_e * mass / young
 
 
-#: Largest share of the way to the goals (RMS over the vertices) a converged morph may leave.
-GOAL_SHARE = 0.5
-
-
-def reached_goal(frames: np.ndarray, goals: np.ndarray, target: np.ndarray, tol: float) -> bool:
-    """The engine's check of its own output before it reports ``converged``: the last frame is
-    within :data:`GOAL_SHARE` of the first frame's RMS distance to the goals, or within ``tol`` x
-    the target's bounding-box diagonal of them.  Settling (the stop test) only shows that the
-    dynamics reached their equilibrium; with too few retained modes that equilibrium can lie far
-    from the goals (a 4-point contour settled 27 % of the diagonal away, further from the target
-    than it started)."""
-    def rms(x: np.ndarray) -> float:
-        return float(np.sqrt(np.mean(np.sum(x * x, axis=-1))))
-
-    start, end = rms(frames[0] - goals), rms(frames[-1] - goals)
-    return end <= max(GOAL_SHARE * start, tol * bbox_diagonal(target))
-
-
 def frame_metrics(frames: np.ndarray, target: np.ndarray, strain_energy: np.ndarray) -> dict:
     """Per-frame symmetric mean and Hausdorff distances to the target over its bounding-box
     diagonal, and the strain energy (over E L^dim, see :mod:`modalmorph.dynamics.energy`)."""

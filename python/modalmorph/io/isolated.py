@@ -11,6 +11,7 @@ not exist (Windows) the reader runs in-process, its messages still collected.
 """
 from __future__ import annotations
 
+import faulthandler
 import os
 import signal
 from typing import Callable, Optional
@@ -56,6 +57,7 @@ def read_isolated(read: Read, what: str) -> vtkPolyData:
         status = 1
         try:
             os.close(rfd)
+            faulthandler.disable()  # its crash report would reach the terminal through its own fd
             null = os.open(os.devnull, os.O_WRONLY)
             os.dup2(null, 1)
             os.dup2(null, 2)

@@ -182,6 +182,10 @@ def read_polydata(path: str | os.PathLike) -> vtkPolyData:
         raise ModalMorphError(f"{path}: not readable (permission denied)")
     if ext in (".csv", ".txt"):
         return polydata_from_shape(_read_point_list(path))
+    if ext == ".obj" and b"\x00" in path.read_bytes():
+        # VTK's OBJ reader stops at the first unreadable byte and returns the part before it.
+        raise ModalMorphError(f"{path}: holds binary data, but an OBJ file is text: it is corrupt; "
+                              "export it again")
     return read_isolated(lambda: _run_reader(path, ext), str(path))
 
 

@@ -7,6 +7,7 @@ PY := $(VENV)/bin/python
 # The core's tests, run a second time on Debian's numpy 1.24 / scipy 1.10 (ParaView 5.11's stack).
 CORE_TESTS := tests/test_gaussian.py tests/test_axial.py tests/test_modes.py tests/test_matching.py \
               tests/test_dynamics.py tests/test_morph.py tests/test_inputs.py tests/test_scale.py \
+              tests/test_fuzz_api.py \
               tests/test_transitions.py
 
 .PHONY: demo test test-pip test-debian test-paraview test-slicer bench clean

@@ -185,3 +185,33 @@ def test_any_flags_are_one_line_exit_2_or_run(tmp_path, capsys, argv):
     err = capsys.readouterr().err
     assert code == 2
     assert len(err.strip().splitlines()) == 1 and "modalmorph: error:" in err and "usage:" not in err
+
+
+@pytest.mark.parametrize("name", ["labels.nii", "labels.nii.gz"])
+@pytest.mark.parametrize("keep", [0.5, 0.1])
+def test_truncated_label_image_is_one_error_not_garbage_labels(tmp_path, capfd, name, keep):
+    """VTK's NIfTI reader hands back the voxels it could not read, uninitialised, and logs a
+    dozen lines: both become one error."""
+    from vtkmodules.vtkIOImage import vtkNIFTIImageWriter
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+    from vtkmodules.vtkCommonDataModel import vtkImageData
+    from modalmorph.io.labels import read_label_image
+    vol = np.zeros((24, 24, 24), np.uint8)
+    vol[6:18, 6:18, 6:18] = 1
+    image = vtkImageData()
+    image.SetDimensions(vol.shape)
+    image.GetPointData().SetScalars(numpy_to_vtk(vol.ravel(order="F"), deep=True))
+    good = tmp_path / name
+    writer = vtkNIFTIImageWriter()
+    writer.SetFileName(str(good))
+    writer.SetInputData(image)
+    writer.Write()
+    assert set(np.unique(read_label_image(good).labels)) == {0, 1}
+    bad = tmp_path / f"cut_{name}"
+    data = good.read_bytes()
+    bad.write_bytes(data[:max(1, int(len(data) * keep))])
+    capfd.readouterr()
+    with pytest.raises(mm.ModalMorphError) as exc:
+        read_label_image(bad)
+    assert "\n" not in str(exc.value)
+    assert capfd.readouterr() == ("", "")

@@ -161,12 +161,24 @@ def _as_labels(values: np.ndarray, path: str) -> np.ndarray:
     return values.astype(np.int64)
 
 
+def _read_with_vtk(reader, path: Path) -> vtkImageData:
+    """Run a VTK image reader with its messages kept off the terminal; an error it reports (a
+    truncated file: VTK then hands back the voxels it did not read, uninitialised) is ours."""
+    from .messages import vtk_messages
+    reader.SetFileName(str(path))
+    with vtk_messages() as messages:
+        reader.Update()
+    error = messages.error()
+    if error or reader.GetErrorCode():
+        raise ModalMorphError(f"{path}: not a readable image ({error or 'VTK error code %d' % reader.GetErrorCode()}); "
+                              "export it again")
+    return reader.GetOutput()
+
+
 def _read_nifti(path: Path) -> LabelImage:
     from vtkmodules.vtkIOImage import vtkNIFTIImageReader
     reader = vtkNIFTIImageReader()
-    reader.SetFileName(str(path))
-    reader.Update()
-    image = reader.GetOutput()
+    image = _read_with_vtk(reader, path)
     if image is None or image.GetNumberOfPoints() == 0:
         raise ModalMorphError(f"{path}: VTK could not read a NIfTI image from it")
     header = reader.GetNIFTIHeader()
@@ -252,9 +264,7 @@ def read_label_image(path: str | os.PathLike) -> LabelImage:
     if name.endswith(".vti"):
         from vtkmodules.vtkIOXML import vtkXMLImageDataReader
         reader = vtkXMLImageDataReader()
-        reader.SetFileName(str(path))
-        reader.Update()
-        image = reader.GetOutput()
+        image = _read_with_vtk(reader, path)
         if image is None or image.GetNumberOfPoints() == 0:
             raise ModalMorphError(f"{path}: VTK could not read an image from it")
         out = label_image_from_vtk(image, str(path))

@@ -9,8 +9,9 @@ into the pipeline for this comparison only), ``exact`` the engine's element with
 
 1. modes: the lowest "rigid" eigenvalues over omega_1^2 (the first mode classed elastic, which sets
    the time unit and k), the smallest rigid share among the rigid modes, the largest among the
-   first 20 elastic modes, and the critical-damping ratio the Rayleigh fit gives the first elastic
-   mode (asked: the low end of ``damping``, 0.7 by default; the fit runs over every retained mode);
+   first 20 elastic modes, and the critical-damping ratio the damping gives the first elastic
+   mode (asked: the low end of ``damping``, 0.7 by default; the Rayleigh line is fitted over the
+   modes classed elastic);
 2. matching against ground truth: synthetic pairs (3 seeds x 0/30 degrees), Sunnybrook contours
    (CC0, shipped: each contour against its own resampling, every 4th point against every 3rd,
    turned 10 degrees and scaled 0.9; a match is right within one target spacing along the
@@ -35,7 +36,7 @@ sys.path.insert(0, str(REPO / "python"))
 
 import modalmorph as mm  # noqa: E402
 from modalmorph import pipeline, synthetic  # noqa: E402
-from modalmorph.dynamics.superposition import rayleigh_coefficients  # noqa: E402
+from modalmorph.dynamics.superposition import damping  # noqa: E402
 from modalmorph.fem import modes as fem_modes  # noqa: E402
 from modalmorph.geometry import bbox_diagonal, frame_of, mean_spacing  # noqa: E402
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
@@ -96,8 +97,9 @@ def mode_row(name: str, X: np.ndarray) -> list[str]:
         rigid_vals = m.values[m.rigid] / w1
         r = int(np.ceil(DEFAULTS.modes_fraction * m.count))
         lam = np.maximum(m.values[:r], 0.0) / w1
-        a, b = rayleigh_coefficients(lam, DEFAULTS.k, DEFAULTS.damping)
-        zeta1 = (a + b * 1.0) / (2.0 * np.sqrt(1.0 + DEFAULTS.k))
+        band = lam[m.elastic[m.elastic < r]]
+        c1 = damping(lam, band, DEFAULTS.k, DEFAULTS.damping)[m.elastic[0]]
+        zeta1 = c1 / (2.0 * np.sqrt(1.0 + DEFAULTS.k))
         out.append(f"| {name} | {variant} | {rigid_vals.min():.2f}-{rigid_vals.max():.2f} | "
                    f"{m.rigid_fraction[m.rigid].min():.2f} | "
                    f"{m.rigid_fraction[m.elastic[:20]].max():.2f} | {zeta1:.2f} |")

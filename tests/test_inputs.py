@@ -37,6 +37,7 @@ def test_two_d_and_three_d_mixed():
     ("element", "tetra", "element must"), ("damping", (0.1,), "two critical-damping"),
     ("sigma", float("inf"), "sigma must"), ("material", "steel", "material must be one of"),
     ("match_modes", 0, "match_modes"), ("tol", 1.5, "tol must"), ("bogus", 1, "unknown option"),
+    ("mass", "lumped", "applies to the axial element only"),
 ])
 def test_absurd_parameters(option, value, message):
     with pytest.raises(ModalMorphError, match=message):

@@ -81,7 +81,7 @@ def test_matching_invariant_to_moving_both_shapes_and_to_the_unit(contour_pair, 
         return Shape(shape.points @ rotation2(angle).T * unit + np.array(shift) * unit, shape.lines)
 
     again = mm.match(move(contour_pair.source), move(contour_pair.target)).target_index
-    assert np.mean(again == base) >= 0.98
+    assert np.array_equal(again, base)
 
 
 @settings(max_examples=6, deadline=None)

@@ -21,15 +21,21 @@ SCALES = ("auto", "dense", "reduced")
 
 @dataclass(frozen=True)
 class Options:
-    """Engine parameters (lengths are relative to the node spacing, times to the model's period).
+    """Engine parameters.
+
+    Units: ``sigma`` and ``radius`` are lengths in the input's unit (applied to both shapes alike);
+    ``sigma_factor`` is relative to the mean nearest-neighbour spacing; ``dt`` is in units of
+    1/omega_1 and ``k`` of omega_1^2 (omega_1 the first elastic mode's angular frequency); ``tol``
+    is relative to the target's bounding-box diagonal.
 
     Attributes
     ----------
     element : {'sclaroff', 'axial'}
         Sclaroff's isoparametric Gaussian element, or grouped linear axial (bar) elements.
     sigma : float or None
-        Gaussian width for the Sclaroff element, in the input's length unit; None picks
-        ``sigma_factor`` times the mean nearest-neighbour spacing.
+        Gaussian width for the Sclaroff element, in the input's length unit, the same for both
+        shapes; None picks ``sigma_factor`` times the mean nearest-neighbour spacing of the
+        normalised shapes (the same multiple of each shape's size).
     sigma_factor : float
         Default sigma over the mean nearest-neighbour spacing, dimensionless.
     material : str
@@ -37,12 +43,13 @@ class Options:
     E, nu, rho : float or None
         Young's modulus (Pa), Poisson's ratio, density (kg/m^3).
     mass : {'consistent', 'lumped'}
-        Mass matrix of the axial elements (the Sclaroff element's mass is always consistent).
+        Mass matrix of the axial elements; the Sclaroff element's mass is always its own
+        (consistent), so 'lumped' with it is refused.
         Consistent is the default: it matched better on the synthetic pairs (3D precision 0.75
         against 0.65 lumped) and the sparse solver handles it as cheaply.
     match_modes : int or None
-        Number of low-order non-rigid modes compared in matching; None picks a default from the
-        node counts.
+        Number of low-order non-rigid modes compared in matching; None picks 32 (24 for the 3D
+        Sclaroff element), at most the elastic modes both models have.
     assignment : {'global', 'mutual'}
         One-to-one assignment (Hungarian) or the paper's mutual-best rule.
     max_affinity : float
@@ -50,7 +57,9 @@ class Options:
     radius : float or None
         Neighbourhood radius for unmatched nodes, input length unit; None: 2 x target spacing.
     modes_fraction : float
-        Fraction of the model's modes kept in mode superposition, in (0, 1].
+        Fraction of the source model's computed modes kept in mode superposition, in (0, 1]: of
+        all its modes on the dense paths, of the lowest 80 on the reduced bar path (which then
+        adds the target's residual vector).
     damping : (float, float)
         Critical-damping ratios at the low and high end of the retained band (the paper's
         0.005-0.03 rings for hundreds of steps around the target; see the README).
@@ -122,6 +131,9 @@ class Options:
         _one_of("element", self.element, ELEMENTS)
         _one_of("assignment", self.assignment, ASSIGNMENTS)
         _one_of("mass", self.mass, MASSES)
+        if self.element == "sclaroff" and self.mass != "consistent":
+            raise ModalMorphError("mass='lumped' applies to the axial element only (the Sclaroff "
+                                  "element's mass is its own); use element='axial' or drop mass")
         if self.material not in MATERIALS:
             _one_of("material", self.material, tuple(sorted(MATERIALS)))
         self.material_value  # validates E, nu, rho

@@ -40,8 +40,9 @@ class _Models:
     """Both shapes, their normalising frames, and their modes.
 
     X1, X2 are the model nodes in normalised coordinates: every vertex, or on the reduced
-    Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``truss1`` is the
-    source's sparse (K, M) on the bar paths.
+    Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``sigma`` and
+    ``sigma2`` are the Gaussian widths of the source and target models in their own normalised
+    units (None for bars).  ``truss1`` is the source's sparse (K, M) on the bar paths.
     """
 
     source: Shape
@@ -53,6 +54,8 @@ class _Models:
     modes2: Modes
     sigma: Optional[float]
     plan: Plan
+    sigma2: Optional[float] = None
+    frame2: Optional[Frame] = None
     nodes1: Optional[np.ndarray] = None
     nodes2: Optional[np.ndarray] = None
     truss1: Optional[tuple] = None
@@ -147,20 +150,24 @@ def _build(source, target, opts: Options, progress: Progress, timings: dict) -> 
         nodes1, nodes2 = farthest_point_sample(X1, plan.nodes), farthest_point_sample(X2, plan.nodes)
         X1, X2 = X1[nodes1], X2[nodes2]
     check_sampling(X1.shape[0], X2.shape[0])
-    sigma = None
+    sigma = sigma2 = None
     if opts.element == "sclaroff":
-        sigma = (opts.sigma / f1.scale if opts.sigma is not None
-                 else opts.sigma_factor * max(mean_spacing(X1), mean_spacing(X2)))
+        # A user sigma is in the input's unit, the same width for both shapes: each model gets it
+        # in its own normalised unit.  The default is one multiple of the spacing in both.
+        if opts.sigma is not None:
+            sigma, sigma2 = opts.sigma / f1.scale, opts.sigma / f2.scale
+        else:
+            sigma = sigma2 = opts.sigma_factor * max(mean_spacing(X1), mean_spacing(X2))
     timings["model"] = time.perf_counter() - t0
     _tick(progress, 0.05, "source modes")
     t0 = time.perf_counter()
     modes1, truss1 = _modes(S, X1, opts, sigma, plan)
     _tick(progress, 0.35, "target modes")
-    modes2, _ = _modes(T, X2, opts, sigma, plan)
+    modes2, _ = _modes(T, X2, opts, sigma2, plan)
     timings["modes"] = time.perf_counter() - t0
     for modes, role in ((modes1, "source"), (modes2, "target")):
         check_stiff(modes, role, opts.element)
-    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, nodes1, nodes2, truss1)
+    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, sigma2, f2, nodes1, nodes2, truss1)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -186,6 +193,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     aff = mm.affinity[nearest]
     sim = fit_similarity(models.source.points[src[m]], models.target.points[dst[mm.target_index[m]]])
     info = dict(mm.info, sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
+                target_sigma=None if models.sigma2 is None else models.sigma2 * models.frame2.scale,
                 source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2),
                 scale=models.plan.to_dict(), matcher=mm.info.get("matcher", "dense affinity"))
     if models.nodes1 is not None:
@@ -262,6 +270,7 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     params = opts.to_dict()
     params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
                   nodes_used=models.plan.nodes, sigma=result.info["sigma"],
+                  target_sigma=result.info["target_sigma"],
                   settling_time=sol.settling.time, time_unit="1/omega_1 (fundamental elastic mode)",
                   **sol.info)
     _tick(progress, 1.0, "done")
@@ -288,7 +297,9 @@ def _body(models: _Models, opts: Options) -> tuple[Body, Modes, int]:
     """The source model as the dynamics needs it: retained modes at the nodes, the displacement
     field they give every vertex, and the residual vector's eigenvalue."""
     modes = models.modes1
-    r = modes.count if models.plan.modes is not None else max(1, int(math.ceil(opts.modes_fraction * modes.count)))
+    # modes_fraction of the computed modes on every path (on the reduced bar path, of the 80
+    # lowest; the dynamics adds the target's residual vector to them).
+    r = max(1, int(math.ceil(opts.modes_fraction * modes.count)))
     elastic = modes.elastic[modes.elastic < r]
     if elastic.size == 0:
         raise ModalMorphError(f"modes_fraction={opts.modes_fraction} keeps only rigid modes; raise it")

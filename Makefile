@@ -10,7 +10,7 @@ CORE_TESTS := tests/test_gaussian.py tests/test_axial.py tests/test_modes.py tes
               tests/test_fuzz_api.py \
               tests/test_transitions.py
 
-.PHONY: demo test test-pip test-debian test-paraview test-slicer bench clean
+.PHONY: demo test test-pip test-debian test-paraview test-slicer test-mutation bench clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -21,7 +21,7 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(VENV)/bin/modalmorph demo -o modalmorph-demo
 
-test: test-pip test-debian test-paraview test-slicer
+test: test-pip test-debian test-paraview test-slicer test-mutation
 
 test-pip: $(VENV)/.installed
 	$(PY) -m pytest -q tests --ignore=tests/slicer --ignore=tests/test_paraview.py --ignore=tests/test_paraview_labels.py
@@ -33,6 +33,10 @@ test-debian:
 test-paraview: $(VENV)/.installed
 	sh tests/paraview/setup.sh
 	MODALMORPH_REQUIRE_PARAVIEW=1 $(PY) -m pytest -q tests/test_paraview.py tests/test_paraview_labels.py
+
+# Hand-written mutants of fem/ and dynamics/ (tests/mutation/run.py): green only if every one is killed.
+test-mutation: $(VENV)/.installed
+	$(PY) tests/mutation/run.py --jobs 2
 
 test-slicer:
 	bash tests/slicer/run.sh -q

@@ -8,6 +8,7 @@ from modalmorph.fem import modes as modes_mod
 from modalmorph.fem.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
 from modalmorph.materials import Material
 from modalmorph.fem.modes import truss_modes
+from modalmorph.fem.rigid import rigid_fields
 from modalmorph.shape import Shape, unique_edges
 
 MAT = Material(E=5.0, nu=0.3, rho=2.0)
@@ -205,3 +206,34 @@ def test_unique_edges_handles_negative_indices_and_no_pairs():
     pairs = np.random.default_rng(0).integers(-4, 9, size=(300, 2)).astype(np.int32)
     assert _same(unique_edges(pairs), _row_unique(pairs))
     assert _same(unique_edges(pairs[:0]), _row_unique(pairs[:0]))
+
+
+@pytest.mark.parametrize("which", ["contour", "surface"])
+def test_rigid_fields_are_the_truss_null_space_and_its_rigid_modes(which, contour_pair, surface_pair):
+    """The bar stiffness annihilates every rigid field (an independent check of
+    ``rigid_fields``: bars store energy under any shear or stretch), and the modes classed rigid
+    are exactly the zero-eigenvalue ones."""
+    S = contour_pair.source if which == "contour" else surface_pair.source
+    K, M = bar_matrices(S.points, bar_edges(S), MAT)
+    Q = rigid_fields(S.points)
+    assert np.abs(K @ Q).max() < 1e-12 * abs(K).max()
+    stretch = Q.copy()
+    stretch[0::S.dim] *= 2.0                        # an x-stretch of the rotation field is not rigid
+    assert np.abs(K @ stretch[:, -1]).max() > 1e-3 * abs(K).max()
+    modes = truss_modes(S.points, K, M, count=20)
+    n_r = 3 if S.dim == 2 else 6
+    assert np.flatnonzero(modes.rigid).tolist() == list(range(n_r))
+    assert np.all(modes.values[:n_r] == 0.0) and np.all(modes.values[n_r:] > 0)
+    np.testing.assert_allclose(modes.rigid_fraction[:n_r], 1.0, atol=1e-9)
+
+
+def test_modal_energy_equals_the_nodal_energy(contour_pair):
+    """1/2 x^T Lambda x of M-orthonormal truss modes equals 1/2 u^T K u of u = Phi x."""
+    from modalmorph.dynamics.energy import modal_energy, stiffness_energy
+    S = contour_pair.source
+    K, M = bar_matrices(S.points, bar_edges(S), MAT)
+    modes = truss_modes(S.points, K, M, count=30)
+    x = np.random.default_rng(3).normal(size=(4, 30))
+    u = x @ modes.matrix().T
+    np.testing.assert_allclose(modal_energy(modes.values, x, MAT.E), stiffness_energy(K, u, MAT.E),
+                               rtol=1e-8)

@@ -17,10 +17,11 @@ into the pipeline for this comparison only), ``exact`` the engine's element with
    turned 10 degrees and scaled 0.9; a match is right within one target spacing along the
    contour) and the CAP mean LV, ED -> ES (GPL-2, read from DIR, default
    ``../shared/data/cap-lv-mean``; skipped when absent; vertex i is the same point in both);
-3. transients: a morph onto a translated copy of the shape itself (the target is a rigid motion,
-   so every frame should be the source translated): the largest non-rigid deformation over the
-   frames (RMS residual of each frame after removing its best translation, over the target's
-   diagonal), and the morph of the Sunnybrook demo pair (frames to converge, final mean distance).
+3. transients, with the default and the paper's damping: a morph onto a translated copy of the
+   shape itself (every frame should be the source translated: the largest non-rigid deformation,
+   RMS residual of a frame after removing its mean shift, over the target's diagonal), the
+   synthetic pairs and the Sunnybrook demo pair; excursion and overshoot of the vertices' paths
+   (``tests/transition_quality.py``), settling time, final mean distance.
 """
 from __future__ import annotations
 
@@ -42,6 +43,9 @@ from modalmorph.geometry import bbox_diagonal, frame_of, mean_spacing  # noqa: E
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
 from modalmorph.options import DEFAULTS  # noqa: E402
 from modalmorph.shape import Shape  # noqa: E402
+
+sys.path.insert(0, str(REPO / "tests"))
+from transition_quality import quality  # noqa: E402
 
 SUNNYBROOK = REPO / "python" / "modalmorph" / "data" / "sunnybrook"
 VARIANTS = ("literal", "exact")
@@ -166,28 +170,28 @@ def main() -> None:
     else:
         print(f"| CAP mean LV | skipped: no data in {args.data} | | |")
 
-    print("\n| morph | element | largest non-rigid deformation / diagonal | frames | converged | "
-          "final mean distance |")
-    print("|---|---|---|---|---|---|")
-    shapes = (("synthetic contour", contour), ("synthetic surface", surface),
-              ("Sunnybrook ED contour", Shape(lv)))
-    for name, S in shapes:
-        shift = 0.1 * bbox_diagonal(S.points) * np.eye(S.dim)[0]
-        T = Shape(S.points + shift, S.lines, S.polys)
-        for variant in VARIANTS:
-            with element(variant):
-                m = mm.morph(S, T)
-            dev = rigid_residual(m.frames, S.points, bbox_diagonal(T.points))
-            print(f"| {name} onto itself translated 10 % of its diagonal | {variant} | {dev:.2e} | "
-                  f"{len(m.times)} | {m.metrics['converged']} | {m.metrics['mean_distance'][-1]:.4f} |",
-                  flush=True)
+    print("\n| morph | damping | element | largest non-rigid deformation / diagonal | excursion | "
+          "overshoot | settling time (1/omega_1) | converged | final mean distance |")
+    print("|---|---|---|---|---|---|---|---|---|")
     ed = sunnybrook_contour("SC-HF-I-07", 3, "ED")[::4]
     es = sunnybrook_contour("SC-HF-I-07", 3, "ES")[::4]
-    for variant in VARIANTS:
-        with element(variant):
-            m = mm.morph(ed, es)
-        print(f"| Sunnybrook demo pair ED -> ES ({len(ed)} -> {len(es)}) | {variant} | - | {len(m.times)} | "
-              f"{m.metrics['converged']} | {m.metrics['mean_distance'][-1]:.4f} |", flush=True)
+    cases = [(f"{name} onto itself translated 10 % of its diagonal", S,
+              Shape(S.points + 0.1 * bbox_diagonal(S.points) * np.eye(S.dim)[0], S.lines, S.polys))
+             for name, S in (("synthetic contour", contour), ("synthetic surface", surface))]
+    cases += [("synthetic contour pair (60 -> 48, turned 30 deg)", contour,
+               synthetic.contour_pair(seed=1).target),
+              ("synthetic surface pair (150 -> 120)", surface, synthetic.surface_pair(seed=1).target),
+              (f"Sunnybrook demo pair ED -> ES ({len(ed)} -> {len(es)})", Shape(ed), Shape(es))]
+    for name, S, T in cases:
+        for damping in (DEFAULTS.damping, (0.005, 0.03)):
+            for variant in VARIANTS:
+                with element(variant):
+                    m = mm.morph(S, T, damping=damping, steps=400)
+                q = quality(m, S, T)
+                dev = rigid_residual(m.frames, S.points, bbox_diagonal(T.points)) if "itself" in name else float("nan")
+                print(f"| {name} | {damping[0]:g}-{damping[1]:g} | {variant} | {dev:.1e} | "
+                      f"{q['excursion']:.4f} | {q['overshoot']:.4f} | {m.params['settling_time']:.1f} | "
+                      f"{m.metrics['converged']} | {m.metrics['mean_distance'][-1]:.4f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -235,9 +235,10 @@ def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material)
 
     Same basis reduction as :func:`gaussian_modes` without the rigid modes and the constraint
     on the elastic part; the "rigid" modes are then read from the spectrum (:func:`classify_rigid`).
-    Measured on the test shapes: no zero eigenvalue (the lowest are 0.3-0.7 x the first mode
-    classed elastic), a translation split over two modes (39 % / 55 % of their displacement on a
-    contour), the 2D rotation mode 84-97 % rigid.  The engine does not use it
+    Measured (``bench/bench_rigid.py``): no zero eigenvalue (the lowest are 0.34-0.76 x the first
+    mode classed elastic), a translation split over two modes (40 % / 39 % of their displacement
+    on the synthetic test contour, the second one classed elastic), the rotation mode 81-97 %
+    rigid.  The engine does not use it
     (``bench/bench_rigid.py`` compares the two).
     """
     B, A = _basis_reduction(points, sigma, material)

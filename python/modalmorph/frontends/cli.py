@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     handlers = {}
     if threading.current_thread() is threading.main_thread():
         handlers = {s: signal.signal(s, _interrupted) for s in (signal.SIGTERM, getattr(signal, "SIGHUP", None))
-                    if s is not None}
+                    if s is not None and signal.getsignal(s) is not None}
     try:
         from . import commands
         if args.command == "match":

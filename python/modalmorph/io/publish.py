@@ -257,7 +257,10 @@ def _signals_held() -> Iterator[None]:
         yield
         return
     pending: list[int] = []
-    previous = {s: signal.signal(s, lambda number, frame: pending.append(number)) for s in _HELD_SIGNALS}
+    # A handler installed from C (pvpython's, Slicer's) reads as None and cannot be put back from
+    # Python: such signals are left alone.
+    held = [s for s in _HELD_SIGNALS if signal.getsignal(s) is not None]
+    previous = {s: signal.signal(s, lambda number, frame: pending.append(number)) for s in held}
     try:
         yield
     finally:

@@ -162,3 +162,10 @@ def test_rigid_fit_recovers_the_motion_and_interpolates_by_angle(dim):
     half = rigid.place(np.array([0.5]), X[None])[0]
     size = lambda P: np.linalg.norm(P - P.mean(axis=0), axis=1)
     np.testing.assert_allclose(size(half), size(X), atol=1e-12)     # no shrink mid-way
+
+
+def test_rigid_fit_without_any_trusted_goal_is_refused():
+    from modalmorph.errors import ModalMorphError
+    X = np.random.default_rng(0).standard_normal((10, 2))
+    with pytest.raises(ModalMorphError, match="no model node has a trusted goal"):
+        fit_rigid(X, X + 1.0, np.zeros(10))

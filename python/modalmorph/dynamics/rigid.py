@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from ..errors import ModalMorphError
+
 
 @dataclass(frozen=True)
 class RigidPart:
@@ -72,6 +74,9 @@ def fit_rigid(points: np.ndarray, goals: np.ndarray, weights: np.ndarray) -> Rig
     change of size is elastic.
     """
     w = np.asarray(weights, dtype=np.float64)
+    if not np.sum(w) > 0:
+        raise ModalMorphError("no model node has a trusted goal (every confidence is 0); the "
+                              "matching found no usable correspondence (try a larger max_affinity)")
     w = w / w.sum()
     c, g = w @ points, w @ goals
     a, b = points - c, goals - g

@@ -1,20 +1,22 @@
 """Correspondence against ground truth on real anatomy: ModalMorph and the registration peers.
 
     sh bench/setup.sh                                     # once: bench/.venv with the peers
-    bench/.venv/bin/python bench/bench_correspondence.py [--cases NAME ...] [--budget 60]
-        [--large] [--json out/bench_correspondence.json]
+    bench/.venv/bin/python bench/bench_correspondence.py [--cases NAME ...] [--jobs 3]
+        [--budget 40] [--large] [--json out/bench_correspondence.json]
 
 For every case of bench/cases.py (real shapes, truth carried through independent resampling, a
 smooth warp and a similarity) and every method, one run: precision (share of matched source
 vertices whose matched target point lies within 1.5 median target spacings of the truth), matched
-share, median error over the target's bounding-box diagonal, and seconds (the call only, after
-import; each method runs in its own forked process under a time budget and a memory cap, so one
-slow peer cannot hang the bench).  ModalMorph runs on the shapes as given; the peers after
-centring and scaling both sides, and their registered source points are projected onto the
-target surface (ModalMorph's paper-only matches are target vertices; its refined matches are
-points of the target surface).  ``--large`` adds the Conte69 series 10k -> 100k vertices for
-ModalMorph (time, peak memory, median error; the 100k pair also with a 20-frame morph) and the
-peers that scale to it.  Prints markdown tables; writes JSON.
+share, median error over the target's bounding-box diagonal, and the CPU seconds of the call
+(after import; every method single-threaded, each in its own forked process under a CPU budget
+and a memory cap, so one slow peer cannot hang the bench; wall seconds go to the JSON).
+ModalMorph runs on the shapes as given; the peers after centring and scaling both sides, and
+their registered source points are projected onto the target surface (ModalMorph's paper-only
+matches are target vertices; its refined matches are points of the target surface).  ``--large``
+adds the Conte69 series 10k -> 100k vertices for ModalMorph (CPU and wall time, peak memory,
+median error; the 100k pair also with a 20-frame morph) and the peers that scale to it.
+``--reuse-peers A.json B.json`` takes the peer rows of earlier runs (marked †) and runs the rest.
+Prints markdown tables; writes JSON.
 """
 from __future__ import annotations
 
@@ -31,7 +33,12 @@ import time
 import traceback
 from pathlib import Path
 
-import numpy as np
+# Every method single-threaded, so its CPU time is its cost on an otherwise idle core (the machine
+# is shared; spinning BLAS/OpenMP threads would count as work).  Set before numpy is imported.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
@@ -62,17 +69,21 @@ def _rss_bytes(pid: int | str = "self") -> int:
 # The methods: each returns (positions (n1, dim) with NaN rows for unmatched, extra info)
 # --------------------------------------------------------------------------------------------
 
-def modalmorph_positions(case: C.Case, refine: str | None, morph_steps: int = 0) -> tuple[np.ndarray, dict]:
+def modalmorph_positions(case: C.Case, refine: str | None, morph_frames: int = 0) -> tuple[np.ndarray, dict]:
     """ModalMorph's matched target point per source vertex (NaN where unmatched).
 
     ``refine=None`` calls the matcher with its defaults; otherwise ``refine=...`` is passed.
-    ``morph_steps`` > 0 runs :func:`modalmorph.morph` with that many steps (tol 0: all of them) and
-    reads the match from it.
+    ``morph_frames`` > 0 runs :func:`modalmorph.morph` for that many frames (engine option
+    ``frames``; on older commits ``steps``, all of them) and reads the match from it.
     """
     kw = {} if refine is None else {"refine": refine}
     info: dict = {}
-    if morph_steps:
-        r = mm.morph(case.source, case.target, steps=morph_steps, tol=0.0, **kw)
+    if morph_frames:
+        if "frames" in mm.Options.__dataclass_fields__:
+            kw["frames"] = morph_frames
+        else:
+            kw.update(steps=morph_frames - 1, tol=0.0)
+        r = mm.morph(case.source, case.target, **kw)
         m = r.match
         info["frames"] = int(len(r.frames))
         info["final_mean_distance"] = float(r.metrics["mean_distance"][-1])
@@ -89,15 +100,32 @@ def modalmorph_positions(case: C.Case, refine: str | None, morph_steps: int = 0)
     return pos, info
 
 
-def peer_positions(case: C.Case, name: str) -> tuple[np.ndarray, dict]:
-    """A peer's registered source, after centring and scaling both sides, on the target surface."""
+def peer_positions(case: C.Case, name: str, budget: float | None = None) -> tuple[np.ndarray, dict]:
+    """A peer's registered source, after centring and scaling both sides, on the target surface.
+
+    With ``budget`` (CPU s) the peer stops after the iteration that spends it, and that state is
+    scored (``info['stopped']``)."""
     f1, f2 = frame_of(case.source.points), frame_of(case.target.points)
     Y, X = f1.apply(case.source.points), f2.apply(case.target.points)
     tris = C._triangles(case.target) if case.dim == 3 else None
-    moved = P.PEERS[name](Y, X, target_triangles=tris)
+    info: dict = {}
+    try:
+        moved = P.PEERS[name](Y, X, target_triangles=tris, budget=budget)
+    except P.BudgetReached as stop:
+        moved, info = stop.state, {"stopped": f"at the {budget:g} CPU-s budget, state then scored"}
     if not np.all(np.isfinite(moved)):
         return np.full_like(case.truth, np.nan), {"note": "non-finite output"}
-    return case.project(f2.undo(moved)), {}
+    return case.project(f2.undo(moved)), info
+
+
+def _cpu_seconds(pid: int | str = "self") -> float:
+    """User + system CPU seconds of a process, all its threads (from /proc)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _child(conn, fn, args, repeat: int, repeat_below: float) -> None:
@@ -106,16 +134,16 @@ def _child(conn, fn, args, repeat: int, repeat_below: float) -> None:
     warnings.simplefilter("ignore")  # the peers' numerical warnings; their results are scored
     try:
         rss0 = _rss_bytes()
-        times = []
+        walls, cpus = [], []
         while True:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             pos, info = fn(*args)
-            times.append(time.perf_counter() - t0)
-            if len(times) >= repeat or sum(times) > repeat_below:
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.process_time() - c0)
+            if len(cpus) >= repeat or sum(cpus) > repeat_below:
                 break
-        seconds = min(times)
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
-        conn.send(("ok", pos, info, seconds, peak, rss0))
+        conn.send(("ok", pos, info, min(cpus), min(walls), peak, rss0))
     except BaseException as e:  # report every failure, the parent scores it
         conn.send(("error", f"{type(e).__name__}: {e}".splitlines()[0][:200], traceback.format_exc()))
     finally:
@@ -123,10 +151,13 @@ def _child(conn, fn, args, repeat: int, repeat_below: float) -> None:
 
 
 def run_limited(fn, args, budget: float, mem_gb: float, repeat: int = 1, repeat_below: float = 0.0) -> dict:
-    """Run ``fn(*args)`` in a forked process; stop it past ``budget`` s or ``mem_gb`` GB resident.
+    """Run ``fn(*args)`` in a forked process; stop it past ``budget`` CPU seconds (or 6 x that in
+    wall time) or ``mem_gb`` GB resident.
 
-    The call is repeated (up to ``repeat`` times, while the runs so far took under ``repeat_below``
-    s in all) and the fastest run's seconds are reported: the machine is shared and noisy.
+    The machine is shared and oversubscribed, so cost is measured as the CPU time of the call
+    (every thread of the process; on 2 cores the wall time is at least half of it when idle).
+    The call is repeated (up to ``repeat`` times, while the runs so far took under
+    ``repeat_below`` CPU s in all) and the fastest run is reported.
     """
     ctx = mp.get_context("fork")
     parent, child = ctx.Pipe(duplex=False)
@@ -134,6 +165,8 @@ def run_limited(fn, args, budget: float, mem_gb: float, repeat: int = 1, repeat_
     wall0 = time.perf_counter()
     p.start()
     child.close()
+    cpu0 = _cpu_seconds(p.pid)
+    hard = 1.5 * budget + 5.0  # a peer stops itself at ``budget`` after its iteration
     status, msg = None, None
     while status is None:
         if parent.poll(0.25):
@@ -143,7 +176,7 @@ def run_limited(fn, args, budget: float, mem_gb: float, repeat: int = 1, repeat_
             except EOFError:
                 status = "error"
                 msg = ("error", f"worker died (exit code {p.exitcode})", "")
-        elif time.perf_counter() - wall0 > budget:
+        elif _cpu_seconds(p.pid) - cpu0 > hard or time.perf_counter() - wall0 > 10 * hard:
             status = "timeout"
         elif _rss_bytes(p.pid) > mem_gb * 2 ** 30:
             status = "memory"
@@ -153,11 +186,11 @@ def run_limited(fn, args, budget: float, mem_gb: float, repeat: int = 1, repeat_
         p.kill()
     p.join()
     if status == "ok":
-        _, pos, info, seconds, peak, rss0 = msg
-        return {"status": "ok", "positions": pos, "info": info, "seconds": seconds,
+        _, pos, info, cpu, wall, peak, rss0 = msg
+        return {"status": "ok", "positions": pos, "info": info, "seconds": cpu, "wall_seconds": wall,
                 "peak_rss_gb": peak / 2 ** 30, "peak_above_start_gb": max(peak - rss0, 0) / 2 ** 30}
     if status == "timeout":
-        return {"status": "timeout", "note": f"stopped at the {budget:g} s budget", "seconds": budget}
+        return {"status": "timeout", "note": f"killed past {hard:g} CPU s", "seconds": hard}
     if status == "memory":
         return {"status": "memory", "note": f"stopped above {mem_gb:g} GB resident",
                 "seconds": time.perf_counter() - wall0}
@@ -175,74 +208,109 @@ def methods() -> list[tuple[str, object, tuple]]:
     return out
 
 
-def run_case(case: C.Case, args, reused: dict) -> list[dict]:
-    """Every method on one case (peer rows found in ``reused`` are taken from there)."""
-    rows = []
+def plan_case(case: C.Case, args, reused: dict) -> list[dict]:
+    """The runs of every method on one case (peer rows found in ``reused`` are taken from there)."""
+    plan = []
     for label, fn, extra in methods():
         mine = label.startswith("ModalMorph")
-        if not mine and (case.name, label) in reused:
-            rows.append(reused[case.name, label])
-            print(f"  {case.name:24s} {label:44s} {_cell(rows[-1])} (reused)", flush=True)
+        named = args.methods is not None and label in args.methods
+        if (mine or not named) and (case.name, label) in reused:
+            plan.append({"row": dict(reused[case.name, label], reused=True)})
             continue
-        if (args.only == "modalmorph" and not mine) or (args.only == "peers" and mine):
+        if args.only == "peers" and mine:
             continue
-        if not mine and args.methods is not None and label not in args.methods:
+        if not mine and not named and (args.only == "modalmorph" or args.methods is not None):
             continue
         budget = max(args.budget, args.modalmorph_budget) if mine else args.budget
-        r = run_limited(fn, (case, *extra), budget, args.mem_gb, args.repeat, args.repeat_below)
-        row = {"case": case.name, "nodes": [case.source.n, case.target.n], "method": label,
+        fargs = (case, *extra) if mine else (case, *extra, budget)
+        plan.append({"case": case, "label": label, "fn": fn, "args": fargs, "budget": budget})
+    return plan
+
+
+def execute(plan: list[dict], args, repeat: int | None = None) -> list[dict]:
+    """Run the planned calls, ``args.jobs`` at a time, and score them; rows in plan order."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    def one(job: dict) -> dict:
+        if "row" in job:
+            return job["row"]
+        c = job["case"]
+        r = run_limited(job["fn"], job["args"], job["budget"], args.mem_gb,
+                        args.repeat if repeat is None else repeat, args.repeat_below)
+        row = {"case": c.name, "nodes": [c.source.n, c.target.n], "method": job["label"],
                "status": r["status"], "seconds": r.get("seconds"), "note": r.get("note", "")}
         if r["status"] == "ok":
-            row.update(case.score(r["positions"]))
-            row.update(peak_rss_gb=r["peak_rss_gb"], peak_above_start_gb=r["peak_above_start_gb"],
-                       info=r["info"])
-        rows.append(row)
-        print(f"  {case.name:24s} {label:44s} {_cell(row)}", flush=True)
-    return rows
+            row.update(c.score(r["positions"]))
+            row.update(wall_seconds=r["wall_seconds"], peak_rss_gb=r["peak_rss_gb"],
+                       peak_above_start_gb=r["peak_above_start_gb"], info=r["info"])
+        print(f"  {c.name:24s} {job['label']:44s} {_cell(row)}", flush=True)
+        return row
+
+    done: list[dict] = []
+
+    def checkpoint(job: dict) -> dict:
+        row = one(job)
+        done.append(row)  # list.append is atomic under the GIL
+        partial = args.json.with_suffix(".partial.json")
+        partial.parent.mkdir(parents=True, exist_ok=True)
+        partial.write_text(json.dumps({"rows": [{k: v for k, v in r.items() if k != "trace"} for r in done]},
+                                      default=float))
+        return row
+
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        return list(pool.map(checkpoint, plan))
 
 
-def reusable_peer_rows(path: Path | None, cases: list[C.Case]) -> tuple[dict, str]:
-    """Peer rows of an earlier run of this script, for the same cases (same node counts)."""
-    if path is None:
+def reusable_peer_rows(paths: list[Path] | None, cases: list[C.Case], key: str = "rows",
+                       modalmorph: bool = False) -> tuple[dict, str]:
+    """Peer rows (with ``modalmorph``: every row) of earlier runs of this script (JSON files), for
+    the same cases (same node counts)."""
+    if not paths:
         return {}, ""
-    old = json.loads(path.read_text())
+    out, whence = {}, []
     nodes = {c.name: [c.source.n, c.target.n] for c in cases}
-    out = {(r["case"], r["method"]): r for r in old["rows"]
-           if not r["method"].startswith("ModalMorph") and nodes.get(r["case"]) == r.get("nodes")}
-    m = old["machine"]
-    return out, f"peer rows from the run of {m['date_utc']} UTC (commit {m['commit']}, load {m['load_average']})"
+    for path in paths:
+        old = json.loads(path.read_text())
+        rows = {(r["case"], r["method"]): r for r in old[key]
+                if (modalmorph or not r["method"].startswith("ModalMorph"))
+                and (key != "rows" or nodes.get(r["case"]) == r.get("nodes"))}
+        if rows:
+            out.update(rows)
+            m = old["machine"]
+            load = ", ".join(f"{x:.1f}" for x in m["load_average"])
+            whence.append(f"{m['date_utc']} UTC (commit {m['commit']}, load average {load})")
+    return out, ("† peer rows taken from the run(s) of " + "; ".join(whence)) if whence else ""
 
-
-# --------------------------------------------------------------------------------------------
-# Tables
-# --------------------------------------------------------------------------------------------
 
 def _cell(row: dict) -> str:
     if row["status"] != "ok":
         return f"{row['status']}: {row['note']}"
     return (f"precision {row['precision']:.3f}  matched {row['matched']:.3f}  "
-            f"error {100 * row['median_error']:.2f} %  {row['seconds']:.2f} s")
+            f"error {100 * row['median_error']:.2f} %  {row['seconds']:.2f} CPU s")
 
 
 def case_table(cases: list[C.Case], rows: list[dict]) -> str:
-    lines = ["| case | nodes | method | precision | matched | median error (% diag) | seconds |",
-             "|---|---|---|---|---|---|---|"]
+    lines = ["| case | nodes | method | precision | matched | median error (% diag) | CPU s | wall s |",
+             "|---|---|---|---|---|---|---|---|"]
     by = {c.name: c for c in cases}
     for r in rows:
         c = by[r["case"]]
         nodes = f"{c.source.n} → {c.target.n}"
+        method = (r["method"] + (" ‡" if r.get("info", {}).get("stopped") else "")
+                  + (" †" if r.get("reused") else ""))
         if r["status"] == "ok":
-            lines.append(f"| {c.name} | {nodes} | {r['method']} | {r['precision']:.3f} | "
-                         f"{r['matched']:.3f} | {100 * r['median_error']:.2f} | {r['seconds']:.2f} |")
+            lines.append(f"| {c.name} | {nodes} | {method} | {r['precision']:.3f} | "
+                         f"{r['matched']:.3f} | {100 * r['median_error']:.2f} | {r['seconds']:.2f} | "
+                         f"{r.get('wall_seconds', float('nan')):.2f} |")
         else:
-            lines.append(f"| {c.name} | {nodes} | {r['method']} | {r['status']} | | | {r['note']} |")
+            lines.append(f"| {c.name} | {nodes} | {method} | {r['status']} | | | {r['note']} | |")
     return "\n".join(lines)
 
 
 def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
     """Per case: ModalMorph (refined when present) against the most precise peer."""
-    lines = ["| case | nodes | ModalMorph precision / matched / s | best peer | its precision / s | "
-             "ModalMorph at least as precise | speed-up vs best peer |",
+    lines = ["| case | nodes | ModalMorph precision / matched / CPU s | best peer | its precision / CPU s | "
+             "ModalMorph at least as precise | speed-up vs best peer (CPU) |",
              "|---|---|---|---|---|---|---|"]
     for c in cases:
         mine = [r for r in rows if r["case"] == c.name and r["method"].startswith("ModalMorph")
@@ -264,23 +332,23 @@ def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
 
 def growth_table(rows: list[dict]) -> str:
     nodes = lambda r: f"{r['nodes'][0]:,} → {r['nodes'][1]:,}"  # noqa: E731
-    lines = ["| pair | vertices | method | precision | matched | median error (% diag) | seconds | "
-             "peak resident GB |", "|---|---|---|---|---|---|---|---|"]
+    lines = ["| pair | vertices | method | precision | matched | median error (% diag) | CPU s | wall s | "
+             "peak resident GB |", "|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["status"] == "ok":
             lines.append(f"| {r['case']} | {nodes(r)} | {r['method']} | {r['precision']:.3f} | "
                          f"{r['matched']:.3f} | {100 * r['median_error']:.2f} | {r['seconds']:.2f} | "
-                         f"{r['peak_rss_gb']:.2f} |")
+                         f"{r['wall_seconds']:.2f} | {r['peak_rss_gb']:.2f} |")
         else:
             lines.append(f"| {r['case']} | {nodes(r)} | {r['method']} | {r['status']} | | | "
-                         f"{r['note']} | |")
+                         f"{r['note']} | | |")
     return "\n".join(lines)
 
 
 def run_large(args, reused: dict) -> list[dict]:
     """The Conte69 growth series: ModalMorph at every size; at the largest also a 20-frame morph
     and the peers that scale (reused from an earlier run when given)."""
-    rows = []
+    plan = []
     for n in args.sizes:
         t0 = time.perf_counter()
         c = C.case(f"conte69-{n // 1000}k")
@@ -295,23 +363,14 @@ def run_large(args, reused: dict) -> list[dict]:
             if n == max(args.sizes):
                 runs += [(runs[-1][0] + ", match + 20-frame morph", modalmorph_positions,
                           (*runs[-1][2], 20))]
-        if n == max(args.sizes) and args.only != "modalmorph":
-            runs += [(name, peer_positions, (c, name)) for name in P.SCALABLE]
+        if n == max(args.sizes):
+            runs += [(name, peer_positions, (c, name, args.large_budget)) for name in P.SCALABLE]
         for label, fn, fargs in runs:
             if (c.name, label) in reused:
-                rows.append(reused[c.name, label])
-                print(f"  {c.name:24s} {label:44s} {_cell(rows[-1])} (reused)", flush=True)
-                continue
-            r = run_limited(fn, fargs, args.large_budget, args.mem_gb)
-            row = {"case": c.name, "nodes": [c.source.n, c.target.n], "method": label,
-                   "status": r["status"], "seconds": r.get("seconds"), "note": r.get("note", "")}
-            if r["status"] == "ok":
-                row.update(c.score(r["positions"]))
-                row.update(peak_rss_gb=r["peak_rss_gb"], peak_above_start_gb=r["peak_above_start_gb"],
-                           info=r["info"])
-            rows.append(row)
-            print(f"  {c.name:24s} {label:44s} {_cell(row)}", flush=True)
-    return rows
+                plan.append({"row": dict(reused[c.name, label], reused=True)})
+            else:
+                plan.append({"case": c, "label": label, "fn": fn, "args": fargs, "budget": args.large_budget})
+    return execute(plan, args, repeat=1)
 
 
 def machine() -> dict:
@@ -343,10 +402,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="*", help="case names (default: every available case)")
     ap.add_argument("--methods", nargs="*", help="peer labels to run (ModalMorph always runs)")
-    ap.add_argument("--budget", type=float, default=60.0, help="seconds per peer and case")
-    ap.add_argument("--modalmorph-budget", type=float, default=300.0, help="seconds per ModalMorph run")
+    ap.add_argument("--budget", type=float, default=60.0, help="CPU seconds per peer and case")
+    ap.add_argument("--modalmorph-budget", type=float, default=300.0, help="CPU seconds per ModalMorph run")
+    ap.add_argument("--jobs", type=int, default=1, help="methods run at once (each in its own process)")
     ap.add_argument("--only", choices=("all", "modalmorph", "peers"), default="all")
-    ap.add_argument("--reuse-peers", type=Path, help="JSON of an earlier run: take its peer rows")
+    ap.add_argument("--reuse-peers", type=Path, nargs="*", help="JSON of earlier runs: take their peer rows")
+    ap.add_argument("--reuse", type=Path, nargs="*", help="JSON of earlier runs: take all their rows")
     ap.add_argument("--mem-gb", type=float, default=6.0, help="resident memory cap per method, GB")
     ap.add_argument("--repeat", type=int, default=3, help="runs per method (fastest reported) ...")
     ap.add_argument("--repeat-below", type=float, default=10.0, help="... while they took under this, s")
@@ -361,25 +422,34 @@ def main() -> None:
     info = machine()
     print(f"machine: {info['cpu']}, {info['cores']} cores, Python {info['python']}, "
           f"commit {info['commit']}, {info['date_utc']} UTC, load {info['load_average']}", flush=True)
-    rows, cases, skipped, reused_from = [], [], {}, ""
+    rows, cases, skipped, reused_from, reused = [], [], {}, "", {}
     if not args.large_only:
         cases, skipped = C.available_cases(args.cases)
         reused, reused_from = reusable_peer_rows(args.reuse_peers, cases)
+        if args.reuse:
+            mine, mine_from = reusable_peer_rows(args.reuse, cases, modalmorph=True)
+            reused.update(mine)
+            reused_from = "; ".join(x for x in (reused_from, mine_from.replace("† peer rows", "† rows")) if x)
         if reused_from:
             print(reused_from)
         for name, why in skipped.items():
             print(f"skipped {name}: {why}")
-        for c in cases:
-            rows += run_case(c, args, reused)
+        rows = execute([job for c in cases for job in plan_case(c, args, reused)], args)
     large = []
     if args.large or args.large_only:
-        reused_large = {}
-        if args.reuse_peers is not None:
-            reused_large = {(r["case"], r["method"]): r for r in json.loads(args.reuse_peers.read_text())["large"]
-                            if r["method"] in P.SCALABLE}
+        reused_large, _ = reusable_peer_rows(args.reuse_peers, [], key="large")
+        reused_large.update(reusable_peer_rows(args.reuse, [], key="large", modalmorph=True)[0])
         large = run_large(args, reused_large)
 
     out = []
+    anchor = [(r["seconds"], reused[r["case"], r["method"]]["seconds"]) for r in rows
+              if args.methods and r["method"] in args.methods and not r.get("reused")
+              and r["status"] == "ok" and (r["case"], r["method"]) in reused
+              and reused[r["case"], r["method"]]["status"] == "ok"] if rows else []
+    if anchor:
+        ratio = float(np.median([a / max(b, 1e-9) for a, b in anchor]))
+        reused_from += (f"; the timing anchor ({', '.join(args.methods)}), rerun in this run, took "
+                        f"{ratio:.2f}× its time there (median over {len(anchor)} cases)")
     if rows:
         out += ["## Cases", "", "| case | dim | nodes | symmetric | what |", "|---|---|---|---|---|"]
         out += [f"| {c.name} | {c.dim}D | {c.source.n} → {c.target.n} | {'yes' if c.symmetric else ''} | "

@@ -1,5 +1,9 @@
 """The registration peers of bench/bench_correspondence.py, all from PyPI (see bench/setup.sh).
 
+A peer given ``budget`` (CPU seconds) checks it after every iteration (through the package's own
+callback) and, once spent, raises :class:`BudgetReached` with the registered source of that
+iteration, which the harness scores as the peer's result at the budget.
+
 Every peer gets the source Y and the target X already centred and scaled (each side by its own
 centroid and RMS radius, :func:`modalmorph.geometry.frame_of`) and returns the registered source
 (n1, dim) in the target's normalised frame; the harness maps it back and onto the target surface.
@@ -19,9 +23,37 @@ Peers (defaults of each package unless said):
 """
 from __future__ import annotations
 
+import time
 from typing import Callable
 
 import numpy as np
+
+
+class BudgetReached(Exception):
+    """Raised from a peer's iteration callback once its CPU budget is spent; carries the
+    registered source of that iteration (the state the harness then scores)."""
+
+    def __init__(self, state: np.ndarray):
+        super().__init__("CPU budget reached")
+        self.state = state
+
+
+def _limit(budget: float | None) -> float:
+    return float("inf") if budget is None else time.process_time() + budget
+
+
+def _pycpd_guard(limit: float) -> Callable:
+    def callback(iteration=None, error=None, X=None, Y=None):
+        if time.process_time() > limit:
+            raise BudgetReached(np.array(Y, dtype=np.float64))
+    return callback
+
+
+def _probreg_guard(limit: float, Y: np.ndarray) -> Callable:
+    def callback(tf):
+        if time.process_time() > limit:
+            raise BudgetReached(_back(tf.transform(_pad3(Y)), Y.shape[1]))
+    return callback
 
 
 def _pad3(p: np.ndarray) -> np.ndarray:
@@ -37,32 +69,33 @@ def nearest(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
     return Y.copy()
 
 
-def pycpd_rigid(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def pycpd_rigid(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from pycpd import RigidRegistration
 
-    return RigidRegistration(X=X, Y=Y).register()[0]
+    return RigidRegistration(X=X, Y=Y).register(_pycpd_guard(_limit(budget)))[0]
 
 
-def pycpd_affine(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def pycpd_affine(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from pycpd import AffineRegistration
 
-    return AffineRegistration(X=X, Y=Y).register()[0]
+    return AffineRegistration(X=X, Y=Y).register(_pycpd_guard(_limit(budget)))[0]
 
 
-def pycpd_deformable(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def pycpd_deformable(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from pycpd import DeformableRegistration
 
-    return DeformableRegistration(X=X, Y=Y).register()[0]
+    return DeformableRegistration(X=X, Y=Y).register(_pycpd_guard(_limit(budget)))[0]
 
 
-def probreg_cpd_nonrigid(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def probreg_cpd_nonrigid(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from probreg import cpd
 
-    res = cpd.registration_cpd(_pad3(Y), _pad3(X), tf_type_name="nonrigid")
+    res = cpd.registration_cpd(_pad3(Y), _pad3(X), tf_type_name="nonrigid",
+                               callbacks=[_probreg_guard(_limit(budget), Y)])
     return _back(res.transformation.transform(_pad3(Y)), Y.shape[1])
 
 
-def probreg_gmmreg(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def probreg_gmmreg(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from probreg import l2dist_regs
 
     kw = {}
@@ -70,21 +103,22 @@ def probreg_gmmreg(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
         # its own sigma estimate, det(3D covariance)^(1/6), is 0 for planar input: the 2D analogue
         c = np.cov((Y - Y.mean(axis=0)).T)
         kw = {"use_estimated_sigma": False, "sigma": float(np.linalg.det(c) ** 0.25)}
-    tf = l2dist_regs.registration_gmmreg(_pad3(Y), _pad3(X), tf_type_name="rigid", **kw)
+    tf = l2dist_regs.registration_gmmreg(_pad3(Y), _pad3(X), tf_type_name="rigid",
+                                         callbacks=[_probreg_guard(_limit(budget), Y)], **kw)
     return _back(tf.transform(_pad3(Y)), Y.shape[1])
 
 
-def probreg_gmmtree(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def probreg_gmmtree(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from probreg import gmmtree
 
-    res = gmmtree.registration_gmmtree(_pad3(Y), _pad3(X))
+    res = gmmtree.registration_gmmtree(_pad3(Y), _pad3(X), callbacks=[_probreg_guard(_limit(budget), Y)])
     return _back(res.transformation.transform(_pad3(Y)), Y.shape[1])
 
 
-def probreg_bcpd_shipped(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def probreg_bcpd_shipped(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     from probreg import bcpd
 
-    tf = bcpd.registration_bcpd(_pad3(Y), _pad3(X))
+    tf = bcpd.registration_bcpd(_pad3(Y), _pad3(X), callbacks=[_probreg_guard(_limit(budget), Y)])
     return _back(tf.transform(_pad3(Y)), Y.shape[1])
 
 
@@ -133,8 +167,9 @@ def _hirose_class():
     return HiroseBCPD
 
 
-def probreg_bcpd_patched(Y: np.ndarray, X: np.ndarray, **_) -> np.ndarray:
+def probreg_bcpd_patched(Y: np.ndarray, X: np.ndarray, budget: float | None = None, **_) -> np.ndarray:
     reg = _hirose_class()(_pad3(Y))
+    reg.set_callbacks([_probreg_guard(_limit(budget), Y)])
     tf = reg.registration(_pad3(X))
     return _back(tf.transform(_pad3(Y)), Y.shape[1])
 

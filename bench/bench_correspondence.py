@@ -140,7 +140,7 @@ def _child(conn, fn, args, repeat: int, repeat_below: float) -> None:
             pos, info = fn(*args)
             walls.append(time.perf_counter() - t0)
             cpus.append(time.process_time() - c0)
-            if len(cpus) >= repeat or sum(cpus) > repeat_below:
+            if len(cpus) >= repeat or sum(cpus) > repeat_below or info.get("stopped"):
                 break
         peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
         conn.send(("ok", pos, info, min(cpus), min(walls), peak, rss0))
@@ -166,7 +166,7 @@ def run_limited(fn, args, budget: float, mem_gb: float, repeat: int = 1, repeat_
     p.start()
     child.close()
     cpu0 = _cpu_seconds(p.pid)
-    hard = 1.5 * budget + 5.0  # a peer stops itself at ``budget`` after its iteration
+    hard = repeat_below + 1.5 * budget + 5.0  # a peer stops itself at ``budget`` after its iteration
     status, msg = None, None
     while status is None:
         if parent.poll(0.25):
@@ -271,14 +271,17 @@ def reusable_peer_rows(paths: list[Path] | None, cases: list[C.Case], key: str =
     nodes = {c.name: [c.source.n, c.target.n] for c in cases}
     for path in paths:
         old = json.loads(path.read_text())
-        rows = {(r["case"], r["method"]): r for r in old[key]
+        rows = {(r["case"], r["method"]): r for r in old.get(key, [])
                 if (modalmorph or not r["method"].startswith("ModalMorph"))
                 and (key != "rows" or nodes.get(r["case"]) == r.get("nodes"))}
         if rows:
             out.update(rows)
-            m = old["machine"]
-            load = ", ".join(f"{x:.1f}" for x in m["load_average"])
-            whence.append(f"{m['date_utc']} UTC (commit {m['commit']}, load average {load})")
+            m = old.get("machine")
+            if m is None:  # a partial file: rows only
+                whence.append(f"{path.name} (partial)")
+            else:
+                load = ", ".join(f"{x:.1f}" for x in m["load_average"])
+                whence.append(f"{m['date_utc']} UTC (commit {m['commit']}, load average {load})")
     return out, ("† peer rows taken from the run(s) of " + "; ".join(whence)) if whence else ""
 
 

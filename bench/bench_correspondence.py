@@ -217,7 +217,7 @@ def plan_case(case: C.Case, args, reused: dict) -> list[dict]:
         if (mine or not named) and (case.name, label) in reused:
             plan.append({"row": dict(reused[case.name, label], reused=True)})
             continue
-        if args.only == "peers" and mine:
+        if args.only == "none" or (args.only == "peers" and mine):
             continue
         if not mine and not named and (args.only == "modalmorph" or args.methods is not None):
             continue
@@ -271,7 +271,8 @@ def reusable_peer_rows(paths: list[Path] | None, cases: list[C.Case], key: str =
     nodes = {c.name: [c.source.n, c.target.n] for c in cases}
     for path in paths:
         old = json.loads(path.read_text())
-        rows = {(r["case"], r["method"]): r for r in old.get(key, [])
+        found = old.get(key, []) if "machine" in old else old.get("rows", [])  # partial: rows only
+        rows = {(r["case"], r["method"]): r for r in found
                 if (modalmorph or not r["method"].startswith("ModalMorph"))
                 and (key != "rows" or nodes.get(r["case"]) == r.get("nodes"))}
         if rows:
@@ -358,7 +359,7 @@ def run_large(args, reused: dict) -> list[dict]:
         print(f"  built {c.name} ({c.source.n} -> {c.target.n}) in {time.perf_counter() - t0:.1f} s",
               flush=True)
         runs = []
-        if args.only != "peers":
+        if args.only not in ("peers",):
             if has_refiner():
                 runs += [(PAPER, modalmorph_positions, (c, "none")), (REFINED, modalmorph_positions, (c, None))]
             else:
@@ -371,7 +372,7 @@ def run_large(args, reused: dict) -> list[dict]:
         for label, fn, fargs in runs:
             if (c.name, label) in reused:
                 plan.append({"row": dict(reused[c.name, label], reused=True)})
-            else:
+            elif args.only != "none":
                 plan.append({"case": c, "label": label, "fn": fn, "args": fargs, "budget": args.large_budget})
     return execute(plan, args, repeat=1)
 
@@ -408,7 +409,8 @@ def main() -> None:
     ap.add_argument("--budget", type=float, default=60.0, help="CPU seconds per peer and case")
     ap.add_argument("--modalmorph-budget", type=float, default=300.0, help="CPU seconds per ModalMorph run")
     ap.add_argument("--jobs", type=int, default=1, help="methods run at once (each in its own process)")
-    ap.add_argument("--only", choices=("all", "modalmorph", "peers"), default="all")
+    ap.add_argument("--only", choices=("all", "modalmorph", "peers", "none"), default="all",
+                    help="what to run ('none': only put together the rows of --reuse/--reuse-peers)")
     ap.add_argument("--reuse-peers", type=Path, nargs="*", help="JSON of earlier runs: take their peer rows")
     ap.add_argument("--reuse", type=Path, nargs="*", help="JSON of earlier runs: take all their rows")
     ap.add_argument("--mem-gb", type=float, default=6.0, help="resident memory cap per method, GB")

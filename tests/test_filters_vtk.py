@@ -28,7 +28,7 @@ PROXY_CLASSES = {"ModalMatchFilter": filters.ModalMatchFilter,
                  "LagrangeMorphFilter": filters.LagrangeMorphFilter}
 GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
                    "scale", "nodes"),
-          "Matching": ("match_modes", "assignment", "max_affinity"),
+          "Matching": ("match_modes", "assignment", "max_affinity", "refine", "min_confidence"),
           "Dynamics": ("radius", "modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames",
                        "tol")}
 BY_OPTION = {p.option: p for p in filters.PROPERTIES}

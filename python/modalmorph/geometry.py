@@ -57,24 +57,38 @@ class Similarity:
         return self.scale * x @ self.rotation.T + self.translation
 
 
-def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True) -> Similarity:
+def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
+                   weights: np.ndarray | None = None) -> Similarity:
     """Least-squares similarity (Horn's closed form; Umeyama's scale) taking x onto y.
 
-    3D uses :meth:`scipy.spatial.transform.Rotation.align_vectors`; 2D the closed-form angle
+    ``weights`` (m,), non-negative, weight each pair's squared residual (the EM refinement passes
+    its posterior masses); None weighs every pair equally.  3D uses
+    :meth:`scipy.spatial.transform.Rotation.align_vectors`; 2D the closed-form angle
     (align_vectors on a plane could return a reflection as a 3D turn-over).
     """
     if len(x) < 2:
         raise ModalMorphError("a similarity transform needs at least 2 matched pairs")
-    cx, cy = x.mean(axis=0), y.mean(axis=0)
+    if weights is None:
+        # The unweighted sums exactly as before weights existed (bitwise the same matches).
+        cx, cy = x.mean(axis=0), y.mean(axis=0)
+        wa = None
+    else:
+        w = np.asarray(weights, dtype=np.float64)
+        total = float(np.sum(w))
+        if not total > 0:
+            raise ModalMorphError("a similarity transform needs pairs of positive weight")
+        cx, cy = w @ x / total, w @ y / total
+        wa = w[:, None]
     a, b = x - cx, y - cy
+    aw = a if wa is None else wa * a
     if x.shape[1] == 2:
-        angle = np.arctan2(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]), np.sum(a * b))
+        angle = np.arctan2(np.sum(aw[:, 0] * b[:, 1] - aw[:, 1] * b[:, 0]), np.sum(aw * b))
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
     else:
-        R = Rotation.align_vectors(b, a)[0].as_matrix()
-    ra = a @ R.T
-    denom = float(np.sum(a * a))
+        R = Rotation.align_vectors(b, a, weights=weights)[0].as_matrix()
+    ra = aw @ R.T
+    denom = float(np.sum(aw * a))
     scale = float(np.sum(ra * b) / denom) if with_scale and denom > 0 else 1.0
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0

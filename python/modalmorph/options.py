@@ -17,6 +17,7 @@ ELEMENTS = ("sclaroff", "axial")
 ASSIGNMENTS = ("global", "mutual")
 MASSES = ("lumped", "consistent")
 SCALES = ("auto", "dense", "reduced")
+REFINEMENTS = ("modal-cpd", "none")
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,13 @@ class Options:
         Matches whose affinity exceeds this multiple of the median matched affinity are rejected.
     radius : float or None
         Neighbourhood radius for unmatched nodes, input length unit; None: 2 x target spacing.
+    refine : {'modal-cpd', 'none'}
+        'modal-cpd' refines the modal matching by an EM registration in which the source moves by
+        a similarity plus its own low-order modes, penalised by their elastic energy, and gives
+        every vertex a point on the target; 'none' is the paper's modal matching alone.
+    min_confidence : float
+        Vertices whose match confidence (posterior, 0-1) is below this are left unmatched (-1);
+        0 matches every vertex.
     modes_fraction : float
         Fraction of the source model's computed modes kept in mode superposition, in (0, 1]: of
         all its modes on the dense paths, of the lowest 80 on the reduced bar path (which then
@@ -106,6 +114,8 @@ class Options:
     assignment: str = "global"
     max_affinity: float = 4.0
     radius: Optional[float] = None
+    refine: str = "modal-cpd"
+    min_confidence: float = 0.0
     modes_fraction: float = 0.75
     damping: Tuple[float, float] = (0.7, 1.0)
     k: float = 2.0
@@ -134,6 +144,9 @@ class Options:
         if self.element == "sclaroff" and self.mass != "consistent":
             raise ModalMorphError("mass='lumped' applies to the axial element only (the Sclaroff "
                                   "element's mass is its own); use element='axial' or drop mass")
+        _one_of("refine", self.refine, REFINEMENTS)
+        if not (_finite(self.min_confidence) and 0.0 <= self.min_confidence <= 1.0):
+            raise ModalMorphError(f"min_confidence must lie in [0, 1], got {self.min_confidence!r}")
         if self.material not in MATERIALS:
             _one_of("material", self.material, tuple(sorted(MATERIALS)))
         self.material_value  # validates E, nu, rho
@@ -186,7 +199,7 @@ OPTION_NAMES = tuple(f.name for f in fields(Options))
 
 #: The options that take one of a fixed set of words (for the CLI, the XML and the Slicer panel).
 CHOICES = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
-           "material": tuple(MATERIALS), "scale": SCALES}
+           "material": tuple(MATERIALS), "scale": SCALES, "refine": REFINEMENTS}
 
 
 def option_help() -> dict[str, str]:

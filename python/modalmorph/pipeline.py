@@ -27,6 +27,8 @@ from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
 from .correspond.unmatched import node_targets
+from .correspond.refine import DEFORMATION_MODES, register_vertices, vertex_basis
+from .cells import closest_points
 
 Progress = Optional[Callable[[float, str], None]]
 
@@ -198,10 +200,48 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
                 scale=models.plan.to_dict(), matcher=mm.info.get("matcher", "dense affinity"))
     if models.nodes1 is not None:
         info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
-    timings["matching"] = time.perf_counter() - t0
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
+    match = _vertex_matches(models, match, opts)
+    timings["matching"] = time.perf_counter() - t0
     return match, mm
+
+
+def _radius(models: _Models, opts: Options) -> float:
+    """The paper's neighbourhood radius for unmatched nodes, input unit (default 2 x the target
+    model's mean node spacing)."""
+    return opts.radius if opts.radius is not None else 2.0 * mean_spacing(models.target.points[models.target_nodes()])
+
+
+def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
+    """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
+    registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
+    ``refine='none'`` the paper's targets (:func:`node_targets`)."""
+    S, T = models.source, models.target
+    if opts.refine == "none":
+        positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
+        return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
+    f1, f2 = models.frame1, frame_of(T.points)
+    V1, V2 = f1.apply(S.points), f2.apply(T.points)
+    reduced = models.nodes1 is not None
+    Phi, lam = vertex_basis(models.modes1, DEFORMATION_MODES, V1, models.X1 if reduced else None,
+                            models.sigma)
+    rows = np.flatnonzero(match.target_index >= 0)
+    reg = register_vertices(V1, V2, Phi, lam, rows, match.target_index[rows])
+    close = closest_points(Shape(V2, T.lines, T.polys), reg.positions)
+    confidence = reg.confidence(close.points)
+    positions = f2.undo(close.points)
+    target_index = point_tree(T.points).query(positions)[1].astype(np.int64)
+    target_index[confidence < opts.min_confidence] = -1
+    # The registration's similarity in input units: y = f2.undo(s R f1.apply(x) + t).
+    s, R, t = reg.similarity.scale, reg.similarity.rotation, reg.similarity.translation
+    scale = s * f2.scale / f1.scale
+    info = dict(match.info, refine=dict(method="modal-cpd", iterations=reg.iterations,
+                                        sigma=float(np.sqrt(reg.sigma2)) * f2.scale,
+                                        deformation_modes=int(lam.size)))
+    return replace(match, target_index=target_index, rotation=R, scale=scale,
+                   translation=f2.scale * t + f2.centre - scale * f1.centre @ R.T,
+                   positions=positions, confidence=confidence, info=info)
 
 
 def _mode_info(modes: Modes) -> dict:
@@ -229,8 +269,7 @@ def match(source, target, progress: Progress = None, **options) -> Match:
     models = _build(source, target, opts, progress, timings)
     result, _ = _match(models, opts, progress, timings)
     _tick(progress, 1.0, "done")
-    return Match(result.target_index, result.affinity, result.rotation, result.scale,
-                 result.translation, dict(result.info, timings=timings, params=opts.to_dict()))
+    return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
 
 
 def morph(source, target, progress: Progress = None, **options) -> Morph:
@@ -251,7 +290,7 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     _tick(progress, 0.75, "dynamics")
     t0 = time.perf_counter()
     S, T, f1 = models.source, models.target, models.frame1
-    goals, confidence, radius = _goals(models, mm, opts)
+    goals, confidence, radius = _goals(models, result, mm, opts)
     body, modes, r = _body(models, opts)
 
     def on_target(points: np.ndarray) -> np.ndarray:
@@ -278,16 +317,23 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
                  metrics=metrics, params=params, timings=timings)
 
 
-def _goals(models: _Models, mm: ModalMatch, opts: Options) -> tuple[np.ndarray, np.ndarray, float]:
+def _goals(models: _Models, match: Match, mm: ModalMatch,
+           opts: Options) -> tuple[np.ndarray, np.ndarray, float]:
     """Goal of every source vertex (input unit; NaN where none is known), its confidence in
-    [0, 1], and the unmatched nodes' neighbourhood radius: the paper's rule at the model nodes
-    (the matched target node, else the neighbourhood estimate, :func:`node_targets`), weight 1."""
+    [0, 1], and the unmatched nodes' neighbourhood radius.
+
+    Refined (default): every vertex's matched position on the target and its confidence.
+    ``refine='none'``: the paper's rule at the model nodes (the matched target node, else the
+    neighbourhood estimate, :func:`node_targets`), weight 1; no goal elsewhere.
+    """
+    radius = _radius(models, opts)
+    if opts.refine != "none":
+        return match.positions, match.confidence, radius
     S, T = models.source, models.target
     nodes = models.source_nodes()
-    Tn = T.points[models.target_nodes()]
-    radius = opts.radius if opts.radius is not None else 2.0 * mean_spacing(Tn)
     goals = np.full(S.points.shape, np.nan)
-    goals[nodes], _ = node_targets(S.points[nodes], Tn, mm.target_index, radius)
+    goals[nodes], _ = node_targets(S.points[nodes], T.points[models.target_nodes()], mm.target_index,
+                                   radius)
     confidence = np.zeros(S.n)
     confidence[nodes] = 1.0
     return goals, confidence, radius

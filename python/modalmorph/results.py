@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 import numbers
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -17,7 +18,9 @@ class Match:
     Attributes
     ----------
     target_index : (n1,) int array
-        For each source node, the index of its matched target node, or -1 when unmatched.
+        For each source vertex, the index of its matched target vertex (the one nearest its
+        matched position), or -1 when unmatched (the paper's rule with ``refine='none'``, or a
+        confidence below ``min_confidence``).
     affinity : (n1,) float array
         Modal affinity Z of each source node to its matched target node (to its best candidate when
         unmatched); 0 is a perfect match, dimensionless (features are normalised per mode).
@@ -30,6 +33,14 @@ class Match:
         Translation of that transform, in the input's length unit.
     info : dict
         Diagnostics: modes used, clusters of near-degenerate modes, rigid modes, iterations.
+    positions : (n1, dim) float array
+        For each source vertex, the corresponding point on the target's surface or contour (on
+        its cells, so it can lie between vertices), in the input's length unit.  With
+        ``refine='none'``: the matched target vertex, or for an unmatched vertex the paper's
+        neighbourhood estimate after the similarity.
+    confidence : (n1,) float array
+        Posterior probability (0-1) that the match is right rather than an outlier; with
+        ``refine='none'``, 1 for matched and 0 for unmatched vertices.
     """
 
     target_index: np.ndarray
@@ -38,6 +49,8 @@ class Match:
     scale: float
     translation: np.ndarray
     info: dict = field(default_factory=dict)
+    positions: Optional[np.ndarray] = None
+    confidence: Optional[np.ndarray] = None
 
     @property
     def n_matched(self) -> int:
@@ -64,7 +77,8 @@ class Morph:
     match : Match
         The correspondences the morph was driven by.
     targets : (n, dim) array
-        Where each source node is pulled to (its match, or the neighbourhood estimate).
+        Where each source node is pulled to (its matched position; with ``refine='none'`` its
+        match or the neighbourhood estimate).
     metrics : dict
         Per frame (arrays of length n_frames): ``mean_distance`` and ``hausdorff`` (symmetric, over
         the target's bounding-box diagonal), ``strain_energy`` (of the deformation alone, over E L^dim with L the source's RMS radius,

@@ -183,7 +183,7 @@ def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
 def _dense(X1, X2, F1, F2, runs, rule, max_affinity):
     """:func:`modalmorph.correspond.matching.best_alternation` with the dense affinity; (rows, cols, their
     affinities, row minima of Z, iterations, rule)."""
-    Z, rows, cols, _, iteration, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
+    Z, rows, cols, _, iteration, _, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
     return rows, cols, Z[rows, cols], np.min(Z, axis=1), iteration, rule
 
 

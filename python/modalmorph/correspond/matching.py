@@ -32,13 +32,21 @@ from ..fem.modes import Modes
 BLOCK_GAP = 0.05
 #: Smallest median affinity the rejection threshold is scaled from (dimensionless).
 AFFINITY_FLOOR = 1e-6
-#: When the run from the shapes' own orientation ends turned by less than this (degrees), it is
-#: kept without trying the turned starts: the given orientation is the prior (ED and ES come from
-#: one scanner), and on near-symmetric shapes such as the LV cup a start turned about the long axis
-#: can score a twisted match better than the right one (CAP mean LV epicardium: 11.9 mm wrong).
-TRUST_ANGLE = 10.0
+#: A run from a turned start replaces the run from the shapes' own orientation only when it lowers
+#: the objective (mean row minimum of Z) by more than this fraction.  Medical pairs (ED and ES)
+#: come from one scanner frame, so the given orientation is strong evidence; on a shape symmetric
+#: about an axis a start spun about it can score a twisted match a few per cent better than the
+#: right one (3.5 % on a near-axisymmetric ventricle, whose right run is precise to 1.00 and the
+#: twisted one 0.64), while real failures of the given orientation score 5-7 times worse (a contour
+#: turned 45 degrees: 1.01 against 0.145).  20 % lies well between the two (see
+#: /work/shared/design/registration.md and ``docs/correspondence.md``).
+ORIENTATION_MARGIN = 0.2
 #: Turn between the start rotations, degrees.
 START_ANGLE = 25.0
+#: Two principal variances of the source within this ratio make it near-symmetric about the third
+#: principal axis (in 2D: the two variances, about the normal); such an axis gets starts at twice
+#: START_ANGLE too, since the modal affinity barely changes with a spin about it.
+SYMMETRY_RATIO = 1.25
 #: Most alternations of correspondence and alignment.
 MAX_ITERATIONS = 12
 
@@ -131,16 +139,41 @@ def rotation_angle(rotation: np.ndarray) -> float:
     return float(np.degrees(Rotation.from_matrix(rotation).magnitude()))
 
 
-def start_rotations(dim: int) -> list[np.ndarray]:
-    """Start rotations for the alternation: the identity first, then turns of START_ANGLE degrees
-    (about the normal in 2D, about each axis in 3D), so the basin of each start overlaps."""
-    a = np.deg2rad(START_ANGLE)
+def _turn(axis: np.ndarray, degrees: float) -> np.ndarray:
+    return Rotation.from_rotvec(np.deg2rad(degrees) * axis).as_matrix()
+
+
+def near_symmetric_axes(X: np.ndarray) -> list[np.ndarray]:
+    """Principal axes (unit, 3D) about which the shape X (n, dim) is near-symmetric: the two other
+    principal variances within :data:`SYMMETRY_RATIO`.  In 2D, [the normal] when the two
+    variances are that close, else []."""
+    values, vectors = np.linalg.eigh(np.cov(X.T))
+    values = np.maximum(values, np.finfo(float).tiny)
+    if X.shape[1] == 2:
+        return [np.array([0.0, 0.0, 1.0])] if values[1] / values[0] <= SYMMETRY_RATIO else []
+    axes = []
+    for k in range(3):
+        a, b = np.delete(values, k)
+        if max(a, b) / min(a, b) <= SYMMETRY_RATIO:
+            axes.append(vectors[:, k])
+    return axes
+
+
+def start_rotations(X: np.ndarray) -> list[np.ndarray]:
+    """Start rotations for the alternation, the identity (the given orientation) first: turns of
+    +-START_ANGLE about the normal (2D) or about each principal axis of the source X (3D), so
+    the basins of the starts overlap, and of +-2 START_ANGLE about every axis of near-symmetry
+    (:func:`near_symmetric_axes`)."""
+    dim = X.shape[1]
+    a = START_ANGLE
     if dim == 2:
-        return [np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]]) for t in (0.0, a, -a)]
+        angles = [a, -a] + ([2 * a, -2 * a] if near_symmetric_axes(X) else [])
+        return [np.eye(2)] + [_turn(np.array([0.0, 0.0, 1.0]), t)[:2, :2] for t in angles]
     turns = [np.eye(3)]
-    for axis in np.eye(3):
-        for t in (a, -a):
-            turns.append(Rotation.from_rotvec(t * axis).as_matrix())
+    for axis in np.linalg.eigh(np.cov(X.T))[1].T:
+        turns += [_turn(axis, a), _turn(axis, -a)]
+    for axis in near_symmetric_axes(X):
+        turns += [_turn(axis, 2 * a), _turn(axis, -2 * a)]
     return turns
 
 
@@ -169,29 +202,41 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
 
 
 def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
-    """The alternation from the shapes' own orientation, kept when it ends turned by less than
-    :data:`TRUST_ANGLE`; otherwise the best of the runs from every start rotation (lowest mean row
-    minimum of Z).  Returns what :func:`alternate` does."""
-    best, best_score = None, np.inf
-    for number, start in enumerate(start_rotations(X1.shape[1])):
+    """The alternation from the shapes' own orientation, unless the best run from a turned start
+    (:func:`start_rotations`) has an objective (mean row minimum of Z) lower by more than
+    :data:`ORIENTATION_MARGIN`.  Returns what :func:`alternate` does, and its info in a dict
+    ``orientation`` (which start won, both objectives)."""
+    starts = start_rotations(X1)
+    given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS)
+    given_score = _objective(given[0])
+    best, best_score, best_start = given, np.inf, 0
+    for number, start in enumerate(starts[1:], 1):
         run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, MAX_ITERATIONS)
-        score = float(np.mean(np.min(run[0], axis=1)))
+        score = _objective(run[0])
         if score < best_score:
-            best, best_score = run, score
-        if number == 0 and rotation_angle(run[3]) < TRUST_ANGLE:
-            break
-    return best
+            best, best_score, best_start = run, score, number
+    if not best_score < (1.0 - ORIENTATION_MARGIN) * given_score:
+        best, best_start = given, 0
+    orientation = dict(start=best_start, starts=len(starts), given_objective=given_score,
+                       best_turned_objective=best_score if len(starts) > 1 else None,
+                       turned_deg=rotation_angle(best[3]))
+    return best + (orientation,)
+
+
+def _objective(Z: np.ndarray) -> float:
+    """Mean over source nodes of the affinity to their modal nearest partner."""
+    return float(np.mean(np.min(Z, axis=1)))
 
 
 def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, count: int,
                 rule: str = "global", max_affinity: float = 4.0) -> ModalMatch:
     """Match normalised shapes X1 (n1, dim) and X2 (n2, dim) through their modes.
 
-    The alternation runs from the normalised shapes as they are (centred, unit size); when it ends
-    turned by more than :data:`TRUST_ANGLE`, it also runs from a few turns of them
-    (:func:`start_rotations`) and the run whose nodes find the closest modal partners (lowest mean
-    row minimum of Z) wins.  Rotations up to about 45 degrees are recovered; a
-    near-symmetric shape turned further is ambiguous to any matcher and must be pre-aligned.
+    The alternation runs from the normalised shapes as they are (centred, unit size) and from a
+    few turns of them (:func:`start_rotations`); the given orientation's run is kept unless a
+    turned run's nodes find modal partners closer by more than :data:`ORIENTATION_MARGIN` (see
+    :func:`best_alternation`).  Rotations up to about 45 degrees are recovered; a near-symmetric
+    shape turned further is ambiguous to any matcher and must be pre-aligned.
 
     Parameters
     ----------
@@ -206,11 +251,12 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
-    Z, rows, cols, _, iteration, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
+    Z, rows, cols, _, iteration, _, orientation = best_alternation(X1, X2, F1, F2, runs, rule,
+                                                                   max_affinity)
     target_index = np.full(X1.shape[0], -1, dtype=np.int64)
     target_index[rows] = cols
     aff = np.min(Z, axis=1)
     aff[rows] = Z[rows, cols]
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
-                assignment=rule)
+                assignment=rule, orientation=orientation)
     return ModalMatch(target_index=target_index, affinity=aff, info=info)

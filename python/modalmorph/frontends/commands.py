@@ -11,8 +11,8 @@ from ..geometry import point_tree
 from ..pipeline import match, morph
 from ..io.publish import OutputSet
 from ..io.report import json_text, morph_report
-from ..io.vtkio import (FRAME_FILES, add_field_value, add_point_array, morph_frame, polydata_like,
-                        pvd_outputs, read_polydata, shape_from_polydata, stage_pvd, write_text,
+from ..io.vtkio import (FRAME_FILES, add_field_value, add_point_array, morph_frame, points_like,
+                        polydata_like, pvd_outputs, read_polydata, shape_from_polydata, stage_pvd, write_text,
                         write_vtk_file)
 from ..options import make_options
 
@@ -45,7 +45,8 @@ def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
 
 def run_match(source: Path, target: Path, output: Path, options: dict, progress,
               labels: dict | None = None) -> None:
-    """``modalmorph match``: the source with point arrays MatchedTarget and MatchAffinity
+    """``modalmorph match``: the source with point arrays MatchedTarget, MatchAffinity,
+    MatchedPosition (the corresponding point on the target) and MatchConfidence (0-1)
     (``labels``: :func:`modalmorph.io.labels.surface_from_labels` options for label images).
 
     The options and the output place are checked before the inputs are read, and the output is
@@ -60,6 +61,8 @@ def run_match(source: Path, target: Path, output: Path, options: dict, progress,
         pd = polydata_like(src_pd, S.points)
         add_point_array(pd, "MatchedTarget", result.target_index)
         add_point_array(pd, "MatchAffinity", result.affinity)
+        add_point_array(pd, "MatchedPosition", points_like(src_pd, result.positions))
+        add_point_array(pd, "MatchConfidence", result.confidence)
         add_field_value(pd, "MatchedCount", result.n_matched)
         write_vtk_file(pd, out.path(output.name), output)
         out.commit()

@@ -33,7 +33,8 @@ from ..geometry import point_tree
 from ..options import DEFAULTS
 from ..results import Match, Morph
 from ..shape import Shape
-from ..io.vtkio import add_point_array, morph_frame, polydata_from_shape, polydata_points, shape_from_polydata
+from ..io.vtkio import (add_point_array, morph_frame, points_like, polydata_from_shape, polydata_points,
+                        shape_from_polydata)
 
 _SDDP = vtkStreamingDemandDrivenPipeline
 
@@ -100,6 +101,8 @@ PROPERTIES = (
     Property("assignment", "Assignment", str),
     Property("max_affinity", "MaxAffinity", float),
     Property("radius", "Radius", float, auto=0.0),
+    Property("refine", "Refine", str),
+    Property("min_confidence", "MinConfidence", float),
     Property("modes_fraction", "ModesFraction", float),
     Property("damping", "Damping", float, size=2),
     Property("k", "LoadStiffness", float),
@@ -116,7 +119,8 @@ PROPERTIES = (
 
 #: The options that matter to matching alone (the match filter's properties).
 MATCH_OPTIONS = ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass",
-                 "match_modes", "assignment", "max_affinity", "dim", "scale", "nodes")
+                 "match_modes", "assignment", "max_affinity", "refine", "min_confidence", "dim", "scale",
+                 "nodes")
 
 
 def _accessors(prop: Property) -> tuple[Callable, Callable]:
@@ -195,7 +199,9 @@ class ModalMatchFilter(_ShapePairFilter):
     """Modal correspondences from the source's nodes to the target's.
 
     Output 0 is the source with point arrays ``MatchedTarget`` (index of the matched target point,
-    -1 when unmatched) and ``MatchAffinity`` (dimensionless, 0 is a perfect match). Output 1 holds
+    -1 when unmatched), ``MatchAffinity`` (dimensionless, 0 is a perfect match),
+    ``MatchedPosition`` (the corresponding point on the target, which can lie between its
+    vertices) and ``MatchConfidence`` (0-1). Output 1 holds
     one line per matched pair, from the source point to its target point, with the pair's
     ``MatchAffinity`` on both ends.
     """
@@ -218,6 +224,8 @@ class ModalMatchFilter(_ShapePairFilter):
         matched.ShallowCopy(source_pd)
         add_point_array(matched, "MatchedTarget", result.target_index)
         add_point_array(matched, "MatchAffinity", result.affinity)
+        add_point_array(matched, "MatchedPosition", points_like(source_pd, result.positions))
+        add_point_array(matched, "MatchConfidence", result.confidence)
         vtkPolyData.GetData(out_info, 1).ShallowCopy(match_lines(source_pd, target_pd, result))
         self._progress(1.0, "matched")
         return 1

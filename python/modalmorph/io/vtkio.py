@@ -82,6 +82,13 @@ def polydata_like(template: vtkPolyData, points: np.ndarray) -> vtkPolyData:
     return out
 
 
+def points_like(template: vtkPolyData, points: np.ndarray) -> np.ndarray:
+    """(n, 3) coordinates for a point array on ``template``: 2D points get the template's z (as
+    :func:`polydata_like` places them), 3D points are returned as they are."""
+    points = np.asarray(points, dtype=np.float64)
+    return points if points.shape[1] == 3 else np.hstack([points, polydata_points(template)[:, 2:3]])
+
+
 def polydata_from_shape(shape: Shape) -> vtkPolyData:
     """A polydata holding a Shape's points (z = 0 in 2D), polylines and polygons."""
     pts = shape.points if shape.dim == 3 else np.hstack([shape.points, np.zeros((shape.n, 1))])

@@ -31,6 +31,8 @@ TIME_UNIT = "1/omega_1"
 TARGET_INDEX_ARRAY = "ModalMorphTargetIndex"
 AFFINITY_ARRAY = "ModalMorphAffinity"
 DISPLACEMENT_ARRAY = "ModalMorphDisplacement"
+POSITION_ARRAY = "ModalMorphMatchedPosition"
+CONFIDENCE_ARRAY = "ModalMorphConfidence"
 
 #: Field data on every sequence item: per-frame time and metrics (see Morph.metrics).
 TIME_FIELD = "ModalMorphTime"
@@ -226,12 +228,16 @@ def add_match_model(scene, source_pd: vtkPolyData, morph: modalmorph.Morph, name
 
     :data:`TARGET_INDEX_ARRAY` is the matched target node (-1: unmatched), :data:`AFFINITY_ARRAY`
     the modal affinity (0 is a perfect match), :data:`DISPLACEMENT_ARRAY` the vector from each
-    source node to where the morph pulls it (its match, or the neighbourhood estimate).
+    source node to where the morph pulls it (its match, or the neighbourhood estimate),
+    :data:`POSITION_ARRAY` the corresponding point on the target (world coordinates) and
+    :data:`CONFIDENCE_ARRAY` its confidence (0-1).
     """
     pd = vtkPolyData()
     pd.DeepCopy(source_pd)
     add_point_array(pd, TARGET_INDEX_ARRAY, morph.match.target_index)
     add_point_array(pd, AFFINITY_ARRAY, morph.match.affinity)
+    add_point_array(pd, POSITION_ARRAY, _in_3d(morph.match.positions, source_pd))
+    add_point_array(pd, CONFIDENCE_ARRAY, morph.match.confidence)
     add_point_array(pd, DISPLACEMENT_ARRAY, _in_3d(morph.targets, source_pd) - polydata_points(source_pd))
     node = scene.AddNewNodeByClass("vtkMRMLModelNode", scene.GenerateUniqueName(name))
     node.SetAndObservePolyData(pd)

@@ -9,7 +9,7 @@ import inspect
 import re
 
 from modalmorph.materials import MATERIALS
-from modalmorph.options import ASSIGNMENTS, ELEMENTS, MASSES, OPTION_NAMES, SCALES, Options
+from modalmorph.options import ASSIGNMENTS, ELEMENTS, MASSES, OPTION_NAMES, REFINEMENTS, SCALES, Options
 
 
 def option_descriptions() -> dict:
@@ -43,11 +43,12 @@ def _plain(text: str) -> str:
 #: Option -> object name of its combo box in Resources/UI/ModalMorph.ui.
 CHOICE_WIDGETS = {"element": "elementComboBox", "material": "materialComboBox",
                   "assignment": "assignmentComboBox", "mass": "massComboBox", "dim": "dimComboBox",
-                  "scale": "scaleComboBox"}
+                  "scale": "scaleComboBox", "refine": "refineComboBox"}
 #: Option -> object name of its spin box.
 NUMBER_WIDGETS = {"steps": "stepsSpinBox", "frames": "framesSpinBox", "k": "kSpinBox", "modes_fraction": "modesFractionSpinBox",
                   "sigma_factor": "sigmaFactorSpinBox", "max_affinity": "maxAffinitySpinBox",
-                  "cx": "cxSpinBox", "cv": "cvSpinBox", "dt": "dtSpinBox", "tol": "tolSpinBox"}
+                  "cx": "cxSpinBox", "cv": "cvSpinBox", "dt": "dtSpinBox", "tol": "tolSpinBox",
+                  "min_confidence": "minConfidenceSpinBox"}
 #: Options whose None (the engine picks) is the spin box's minimum, shown as its special text.
 AUTO_WIDGETS = {"sigma": "sigmaSpinBox", "match_modes": "matchModesSpinBox", "radius": "radiusSpinBox",
                 "nodes": "nodesSpinBox",
@@ -61,7 +62,8 @@ AUTO = "auto"
 
 #: Option -> the values its combo box offers, in the engine's order (None: the engine picks).
 CHOICE_VALUES = {"element": ELEMENTS, "assignment": ASSIGNMENTS, "mass": MASSES,
-                 "material": tuple(sorted(MATERIALS)), "dim": (None, 2, 3), "scale": SCALES}
+                 "material": tuple(sorted(MATERIALS)), "dim": (None, 2, 3), "scale": SCALES,
+                 "refine": REFINEMENTS}
 
 
 def choices(name: str) -> list:

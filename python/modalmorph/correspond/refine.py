@@ -1,0 +1,253 @@
+"""Refinement of the modal matching: a physically regularised coherent point drift.
+
+The source moves by a similarity and a displacement in the span of its own low-order elastic
+modes (Sclaroff and Pentland's modal alignment), y_i = s R (x_i + Phi_i w) + t, and is
+registered to the target by expectation-maximisation as in coherent point drift (Myronenko and
+Song, 2010), with the modes' eigenvalues as the prior precision of w (their elastic energy).  The
+maths, each formula beside the function that computes it, is in ``docs/correspondence.md``.
+
+Everything is in the normalised frames of the pipeline: each shape centred and of unit RMS
+radius, so lengths here are in units of a shape's RMS radius.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Optional
+
+import numpy as np
+from scipy.linalg import solve
+from scipy.spatial import cKDTree
+
+from ..fem.modes import Modes
+from ..fem.reduced import farthest_point_sample, interpolate
+from ..geometry import Similarity, fit_similarity
+
+#: Weight of the uniform outlier component in the mixture (CPD's w).  0.1 lets a tenth of the
+#: target be unexplained (a missing base, a part cut off by the field of view) without dragging
+#: the source over it; on complete shapes it only flattens the posterior tails.
+OUTLIER = 0.1
+#: Source points in each target point's posterior (the k nearest registered source points).  The
+#: Gaussian posterior of a farther point is below exp(-k^(2/d) / 2) of the nearest one's once
+#: sigma is about a spacing, so 8 keeps the posterior within rounding of the full one late in the
+#: EM, at O(n k) cost instead of O(n1 n2).
+NEIGHBOURS = 8
+#: Prior stiffness alpha, dimensionless: mode k's amplitude is shrunk by 1 / (1 + alpha lam_k
+#: sigma^2 / s^2), lam_k its eigenvalue over the lowest elastic one.  While sigma is large (early)
+#: the registration is nearly a similarity; as sigma falls to the residual, the low modes follow
+#: the data and the high ones stay damped.
+STIFFNESS = 1.0
+#: Total weight of the modal matches, kept as soft landmarks in every M-step, as a share of the
+#: posterior mass: without them the EM slides along a contour or spins about a symmetry axis,
+#: where the mixture likelihood is flat.
+LANDMARK_WEIGHT = 1.0
+#: Elastic modes in the displacement basis.
+DEFORMATION_MODES = 32
+#: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
+MAX_ITERATIONS = 60
+TOLERANCE = 1e-4
+#: Points per shape the EM is fitted on (farthest-point samples of larger shapes): the r + 7
+#: parameters of the motion are determined many times over by a few thousand points, and every
+#: vertex then moves by the fitted field.
+FIT_POINTS = 3000
+#: Smallest sigma^2 (normalised units^2): an exact self-match drives sigma^2 to zero.
+SIGMA2_FLOOR = 1e-12
+
+
+@dataclass(frozen=True)
+class Registration:
+    """The registration of every source point onto the target, in the target's normalised frame.
+
+    Attributes
+    ----------
+    positions : (n1, dim) array
+        Registered source points y_i = s R (x_i + Phi_i w) + t.
+    similarity : Similarity
+        s, R, t (normalised source frame to normalised target frame).
+    weights : (r,) array
+        Modal amplitudes w, in normalised length units (the modes have unit RMS displacement).
+    sigma2 : float
+        Final variance of the mixture, normalised units^2.
+    outlier_constant : float
+        CPD's c = (2 pi sigma^2)^(d/2) w_o / (1 - w_o) n1 / n2 at the final sigma^2.
+    iterations : int
+        EM iterations run.
+    """
+
+    positions: np.ndarray
+    similarity: Similarity
+    weights: np.ndarray
+    sigma2: float
+    outlier_constant: float
+    iterations: int
+
+    def confidence(self, matched: np.ndarray) -> np.ndarray:
+        """Posterior that a target point at ``matched`` (n1, dim), the point matched to each source
+        point, was drawn by that source point's Gaussian rather than by the outlier component:
+        g / (g + c), g = exp(-|matched - y|^2 / (2 sigma^2)); in [0, 1]."""
+        d2 = np.sum((matched - self.positions) ** 2, axis=1)
+        g = np.exp(-0.5 * d2 / self.sigma2)
+        return g / (g + self.outlier_constant)
+
+
+def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) -> float:
+    """CPD's uniform-component constant c = (2 pi sigma^2)^(d/2) w_o / (1 - w_o) n1 / n2."""
+    return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
+
+
+def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: int):
+    """Posterior masses of the mixture truncated to each target point's k nearest source points.
+
+    Returns P1 (n1,) = sum_j P_ij, PZ (n1, dim) = sum_j P_ij z_j, sum_ij P_ij |z_j|^2 and
+    N_P = sum_ij P_ij.
+    """
+    n1, dim = Y.shape
+    k = int(min(k, n1))
+    d, idx = cKDTree(Y).query(Z, k=k, workers=-1)
+    if k == 1:
+        d, idx = d[:, None], idx[:, None]
+    d2 = d * d
+    # Shift by each row's smallest exponent for the sums, then undo it in the outlier term, so
+    # a tiny sigma^2 cannot underflow every Gaussian of a row to zero.
+    e = -0.5 * d2 / sigma2
+    top = e[:, :1]
+    g = np.exp(e - top)
+    c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
+    P = g / (np.sum(g, axis=1, keepdims=True) + c * np.exp(-top))
+    flat, p = idx.ravel(), P.ravel()
+    P1 = np.bincount(flat, weights=p, minlength=n1)
+    PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], k), minlength=n1)
+                          for a in range(dim)])
+    return P1, PZ, float(np.sum(P.sum(axis=1) * np.sum(Z * Z, axis=1))), float(np.sum(p))
+
+
+def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray) -> Similarity:
+    """s, R, t minimising sum_i P1_i |zhat_i - (s R u_i + t)|^2, zhat_i = PZ_i / P1_i (weighted
+    Horn / Umeyama): the similarity part of the M-step for the deformed source U = X + Phi w."""
+    live = P1 > 1e-12 * max(float(P1.max()), 1e-300)
+    return fit_similarity(U[live], PZ[live] / P1[live, None], weights=P1[live])
+
+
+def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarity, P1: np.ndarray,
+                 PZ: np.ndarray, sigma2: float, n_p: float, stiffness: float) -> np.ndarray:
+    """Modal amplitudes w given the similarity: the r x r system
+    (s^2 Phi^T D Phi + alpha sigma^2 N_P Lambda) w = s^2 Phi^T D q,
+    D = diag(P1) per component, q_i = R^T (zhat_i - t) / s - x_i (the virtual target carried back
+    into the source frame).  Symmetric positive definite (Lambda > 0), solved by Cholesky."""
+    n1, dim, r = Phi.shape
+    s, R, t = sim.scale, sim.rotation, sim.translation
+    # P1_i q_i = R^T (PZ_i - P1_i t) / s - P1_i x_i, without dividing by small P1_i.
+    Pq = (PZ - P1[:, None] * t) @ R / s - P1[:, None] * X
+    F = Phi.reshape(n1 * dim, r)
+    A = F.T @ (np.repeat(P1, dim)[:, None] * F)
+    b = F.T @ Pq.ravel()
+    lhs = s * s * A + stiffness * sigma2 * n_p * np.diag(lam)
+    return solve(lhs, s * s * b, assume_a="pos")
+
+
+def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
+             sigma2: float, landmarks: Optional[tuple] = None, landmark_weight: float = LANDMARK_WEIGHT,
+             outlier: float = OUTLIER, neighbours: int = NEIGHBOURS, stiffness: float = STIFFNESS,
+             iterations: int = MAX_ITERATIONS, tolerance: float = TOLERANCE) -> Registration:
+    """EM registration of source points X onto target points Z.
+
+    Parameters
+    ----------
+    X : (n1, dim) array
+        Source points, normalised source frame.
+    Z : (n2, dim) array
+        Target points, normalised target frame.
+    Phi : (n1, dim, r) array
+        Displacement basis at the source points (elastic modes, unit RMS displacement each).
+    lam : (r,) array
+        The modes' eigenvalues over the lowest elastic one (dimensionless, > 0).
+    start : Similarity
+        Initial s, R, t (from the modal matching); w starts at 0.
+    sigma2 : float
+        Initial variance, normalised units^2 (from the modal matching's residuals).
+    landmarks : (XL (m, dim), PhiL (m, dim, r), ZL (m, dim)) or None
+        The modal matches: source points, their basis rows and their partners, kept as soft
+        landmarks in every M-step.
+    landmark_weight : float
+        Their total weight as a share of the posterior mass N_P, dimensionless.
+
+    Returns
+    -------
+    Registration
+    """
+    n1, dim = X.shape
+    sim, w = start, np.zeros(Phi.shape[2])
+    sigma2 = max(float(sigma2), SIGMA2_FLOOR)
+    if landmarks is not None and len(landmarks[0]):
+        XL, PhiL, ZL = landmarks
+        Xa, Phia = np.concatenate([X, XL]), np.concatenate([Phi, PhiL])
+    else:
+        XL, Xa, Phia = None, X, Phi
+    Y = sim.apply(X)
+    iteration = 0
+    for iteration in range(1, iterations + 1):
+        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours)
+        if n_p <= 1e-12:
+            break
+        if XL is not None:
+            beta = np.full(XL.shape[0], landmark_weight * n_p / XL.shape[0])
+            P1a = np.concatenate([P1, beta])
+            PZa = np.concatenate([PZ, beta[:, None] * ZL])
+        else:
+            P1a, PZa = P1, PZ
+        sim = m_step_similarity(Xa + Phia @ w, P1a, PZa)
+        w = m_step_modes(Xa, Phia, lam, sim, P1a, PZa, sigma2, float(np.sum(P1a)), stiffness)
+        Y = sim.apply(X + Phi @ w)
+        # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
+        residual = pzz - 2.0 * float(np.sum(PZ * Y)) + float(P1 @ np.sum(Y * Y, axis=1))
+        new = max(residual / (n_p * dim), SIGMA2_FLOOR)
+        done = abs(new - sigma2) <= tolerance * sigma2
+        sigma2 = new
+        if done:
+            break
+    c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
+    return Registration(positions=Y, similarity=sim, weights=w, sigma2=sigma2,
+                        outlier_constant=c, iterations=iteration)
+
+
+def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional[np.ndarray] = None,
+                 sigma: Optional[float] = None) -> tuple[np.ndarray, np.ndarray]:
+    """The displacement basis Phi (n, dim, r) at every vertex and its eigenvalues over the lowest
+    elastic one (r,): the ``count`` lowest elastic modes, each scaled to unit RMS displacement over
+    the model's nodes.
+
+    On the reduced Sclaroff path (``nodes`` the model's nodes and ``sigma`` its Gaussian width,
+    normalised units) every vertex's displacement is the element's interpolation
+    u(X) = sum_k c_k g_k(X) (:func:`modalmorph.fem.reduced.interpolate`); otherwise every vertex is
+    a model node and the modes are read as they are.
+    """
+    idx = modes.elastic[:max(1, int(count))]
+    rms = np.sqrt(np.mean(np.sum(modes.vectors[:, :, idx] ** 2, axis=1), axis=0))
+    rms = np.where(rms > 0, rms, 1.0)
+    if nodes is None:
+        Phi = modes.vectors[:, :, idx] / rms
+    else:
+        Phi = interpolate(vertices, nodes, sigma, modes.coefficients[:, idx] / rms)
+        Phi = Phi.reshape(vertices.shape[0], vertices.shape[1], idx.size)
+    lam = modes.values[idx] / max(float(modes.values[idx[0]]), np.finfo(float).tiny)
+    return Phi, np.maximum(lam, 1.0)
+
+
+def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                      rows: np.ndarray, cols: np.ndarray, fit_points: int = FIT_POINTS,
+                      **options) -> Registration:
+    """:func:`register` started from the modal matches (vertex pairs ``rows`` -> ``cols``),
+    fitted on at most ``fit_points`` farthest-point samples of each shape, then evaluated at every
+    source vertex: the returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.
+
+    The start is the similarity fitted to the matches, w = 0, and sigma^2 their mean squared
+    residual per coordinate (a wrong modal match widens the start, as CPD's global start would).
+    ``options`` are those of :func:`register`.
+    """
+    dim = V1.shape[1]
+    start = fit_similarity(V1[rows], V2[cols])
+    sigma2 = float(np.mean(np.sum((V2[cols] - start.apply(V1[rows])) ** 2, axis=1))) / dim
+    s1 = farthest_point_sample(V1, fit_points) if V1.shape[0] > fit_points else slice(None)
+    s2 = farthest_point_sample(V2, fit_points) if V2.shape[0] > fit_points else slice(None)
+    reg = register(V1[s1], V2[s2], Phi[s1], lam, start, sigma2,
+                   landmarks=(V1[rows], Phi[rows], V2[cols]), **options)
+    return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights))

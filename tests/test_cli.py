@@ -24,14 +24,38 @@ def files(tmp_path, contour_pair):
     return src, tgt
 
 
+def _point_array(pd, name):
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    return vtk_to_numpy(pd.GetPointData().GetArray(name))
+
+
 def test_match_writes_arrays(files, tmp_path, contour_pair):
     out = tmp_path / "m.vtp"
     assert main(["match", *map(str, files), "-o", str(out), "--quiet"]) == 0
     pd = read_polydata(out)
-    idx = np.array([pd.GetPointData().GetArray("MatchedTarget").GetValue(i) for i in range(pd.GetNumberOfPoints())])
     assert pd.GetNumberOfPoints() == contour_pair.source.n
-    assert min(contour_pair.precision_recall(idx)) > 0.9
+    idx = _point_array(pd, "MatchedTarget")
+    positions, confidence = _point_array(pd, "MatchedPosition"), _point_array(pd, "MatchConfidence")
     assert pd.GetPointData().GetArray("MatchAffinity") is not None
+    # Refined (the default): every vertex matched, its position a point of the target's plane
+    # (z of the source) near the target, its confidence in [0, 1].
+    assert np.all(idx >= 0) and positions.shape == (contour_pair.source.n, 3)
+    assert np.all((confidence >= 0) & (confidence <= 1))
+    target = contour_pair.target.points
+    gap = np.min(np.linalg.norm(positions[:, None, :2] - target[None], axis=2), axis=1)
+    assert np.all(gap <= np.max(np.linalg.norm(np.diff(target, axis=0), axis=1)))
+    # The paper's method alone: its matches, as before.
+    paper = tmp_path / "paper.vtp"
+    assert main(["match", *map(str, files), "-o", str(paper), "--quiet", "--refine", "none"]) == 0
+    assert min(contour_pair.precision_recall(_point_array(read_polydata(paper), "MatchedTarget"))) > 0.9
+
+
+def test_min_confidence_unmatches_below_it(files, tmp_path):
+    out = tmp_path / "m.vtp"
+    assert main(["match", *map(str, files), "-o", str(out), "--quiet", "--min-confidence", "1"]) == 0
+    pd = read_polydata(out)
+    idx, confidence = _point_array(pd, "MatchedTarget"), _point_array(pd, "MatchConfidence")
+    np.testing.assert_array_equal(idx < 0, confidence < 1)
 
 
 def test_morph_writes_pvd_frames_and_report(files, tmp_path, contour_pair):

@@ -1,5 +1,6 @@
-"""Modal matching: self and permuted matches exact, ground-truth precision/recall on differently
-sampled, deformed and rotated pairs, invariance to rotation, translation, units."""
+"""Modal matching (the paper's method, ``refine='none'``): self and permuted matches exact,
+ground-truth precision/recall on differently sampled, deformed and rotated pairs, invariance to
+rotation, translation, units.  The refined default is tested in ``test_refine.py``."""
 import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -31,11 +32,12 @@ def _permuted(shape, perm):
 @pytest.mark.parametrize("which", ["contour", "surface"])
 def test_self_and_permuted_matching_is_exact(element, which, contour_pair, surface_pair):
     S = (contour_pair if which == "contour" else surface_pair).source
-    same = mm.match(S, S, element=element)
-    assert np.array_equal(same.target_index, np.arange(S.n))
-    perm = np.random.default_rng(5).permutation(S.n)
-    shuffled = mm.match(S, _permuted(S, perm), element=element)
-    assert np.array_equal(perm[shuffled.target_index], np.arange(S.n))
+    for refine in ("none", "modal-cpd"):
+        same = mm.match(S, S, element=element, refine=refine)
+        assert np.array_equal(same.target_index, np.arange(S.n))
+        perm = np.random.default_rng(5).permutation(S.n)
+        shuffled = mm.match(S, _permuted(S, perm), element=element, refine=refine)
+        assert np.array_equal(perm[shuffled.target_index], np.arange(S.n))
 
 
 @pytest.mark.parametrize("element, dim", sorted(REACHED))
@@ -45,8 +47,8 @@ def test_ground_truth_precision_and_recall(element, dim):
         for angle in (0.0, 30.0):
             pair = (synthetic.contour_pair(seed=seed, angle_deg=angle) if dim == 2
                     else synthetic.surface_pair(seed=seed, angle_deg=angle))
-            results.append(pair.precision_recall(mm.match(pair.source, pair.target,
-                                                          element=element).target_index))
+            results.append(pair.precision_recall(mm.match(pair.source, pair.target, element=element,
+                                                          refine="none").target_index))
     precision, recall = np.mean(results, axis=0)
     print(f"{element} {dim}D precision {precision:.3f} recall {recall:.3f}")
     want_p, want_r = REACHED[(element, dim)]
@@ -54,15 +56,16 @@ def test_ground_truth_precision_and_recall(element, dim):
 
 
 def test_mutual_rule_is_precise(contour_pair):
-    m = mm.match(contour_pair.source, contour_pair.target, assignment="mutual")
+    m = mm.match(contour_pair.source, contour_pair.target, assignment="mutual", refine="none")
     precision, recall = contour_pair.precision_recall(m.target_index)
     assert precision >= 0.9 and recall >= 0.5
     taken = m.target_index[m.target_index >= 0]
     assert len(set(taken.tolist())) == len(taken)
 
 
-def test_match_reports_transform_and_affinity(contour_pair):
-    m = mm.match(contour_pair.source, contour_pair.target)
+@pytest.mark.parametrize("refine", ["none", "modal-cpd"])
+def test_match_reports_transform_and_affinity(contour_pair, refine):
+    m = mm.match(contour_pair.source, contour_pair.target, refine=refine)
     assert m.scale == pytest.approx(0.8, rel=0.1)
     angle = np.degrees(np.arctan2(m.rotation[1, 0], m.rotation[0, 0]))
     assert angle == pytest.approx(30.0, abs=5.0)
@@ -75,12 +78,12 @@ def test_match_reports_transform_and_affinity(contour_pair):
        unit=st.sampled_from([1e-3, 1.0, 25.4]))
 def test_matching_invariant_to_moving_both_shapes_and_to_the_unit(contour_pair, angle, shift, unit):
     """The same rotation, translation and unit change applied to both shapes changes no match."""
-    base = mm.match(contour_pair.source, contour_pair.target).target_index
+    base = mm.match(contour_pair.source, contour_pair.target, refine="none").target_index
 
     def move(shape):
         return Shape(shape.points @ rotation2(angle).T * unit + np.array(shift) * unit, shape.lines)
 
-    again = mm.match(move(contour_pair.source), move(contour_pair.target)).target_index
+    again = mm.match(move(contour_pair.source), move(contour_pair.target), refine="none").target_index
     assert np.array_equal(again, base)
 
 
@@ -88,7 +91,7 @@ def test_matching_invariant_to_moving_both_shapes_and_to_the_unit(contour_pair, 
 @given(angle=st.floats(-30, 30))
 def test_target_turned_up_to_30_degrees_still_matches(angle):
     pair = synthetic.contour_pair(seed=2, angle_deg=angle)
-    precision, recall = pair.precision_recall(mm.match(pair.source, pair.target).target_index)
+    precision, recall = pair.precision_recall(mm.match(pair.source, pair.target, refine="none").target_index)
     assert precision >= 0.7 and recall >= 0.7
 
 
@@ -99,7 +102,7 @@ def test_dense_unwarped_surface_matches_within_half_a_spacing():
     off the ground truth under the warp's shear, so the one-spacing precision falls as the spacing
     shrinks; that is not asserted here."""
     pair = synthetic.surface_pair(n1=400, n2=340, warp=0.0, seed=0)
-    index = mm.match(pair.source, pair.target).target_index
+    index = mm.match(pair.source, pair.target, refine="none").target_index
     precision, recall = pair.precision_recall(index)
     assert precision >= 0.95 and recall >= 0.95, (precision, recall)
     assert np.median(pair.errors_in_spacings(index)) <= 0.6

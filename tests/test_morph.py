@@ -6,6 +6,7 @@ import modalmorph as mm
 from modalmorph import pipeline
 from modalmorph.geometry import mean_spacing
 from modalmorph.options import make_options
+from modalmorph.cells import closest_points
 from modalmorph.shape import Shape
 
 
@@ -24,8 +25,15 @@ def test_morph_approaches_the_target(element, which, contour_pair, surface_pair)
     np.testing.assert_allclose(m.frames[0], pair.source.points)
     mean = m.metrics["mean_distance"]
     assert m.metrics["converged"]
-    assert mean[-1] < 0.4 * mean[0]
-    assert mean[-1] < FINAL_DISTANCE[(element, which)]
+    # The goals (matched positions) lie on the target's cells, between its vertices, where the
+    # vertex-to-vertex distance is about a third of a spacing: the last frame is measured on them.
+    assert mean[-1] < 0.45 * mean[0]
+    closest = closest_points(pair.target, m.frames[-1]).distance
+    assert np.median(closest) < 0.01 * np.linalg.norm(np.ptp(pair.target.points, axis=0))
+    # The paper's goals are target vertices: its final distances as measured.
+    paper = mm.morph(pair.source, pair.target, element=element, refine="none").metrics["mean_distance"]
+    assert paper[-1] < 0.4 * paper[0]
+    assert paper[-1] < FINAL_DISTANCE[(element, which)]
     assert m.frames.shape == (len(m.times), pair.source.n, pair.source.dim)
     for key in ("mean_distance", "hausdorff", "strain_energy"):
         assert m.metrics[key].shape == m.times.shape and np.all(np.isfinite(m.metrics[key]))

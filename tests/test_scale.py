@@ -88,8 +88,9 @@ def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_
     assert r.metrics["mean_distance"][-1] < 0.3 * r.metrics["mean_distance"][0]
 
 
-def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
-    m = reduced_morph.match
+def test_reduced_match_indices_refer_to_original_vertices(pair):
+    """The paper's rule on the reduced path matches only sampled nodes, to sampled nodes."""
+    m = mm.match(pair.source, pair.target, scale="reduced", nodes=150, refine="none")
     nodes = np.asarray(m.info["source_nodes"])
     assert m.target_index.shape == (pair.source.n,)
     assert set(np.flatnonzero(m.target_index >= 0)) <= set(nodes.tolist())
@@ -97,6 +98,18 @@ def test_reduced_match_indices_refer_to_original_vertices(pair, reduced_morph):
     ang = correspondence_angles(pair, m.target_index)
     assert np.nanmedian(ang) < 0.35
     assert np.all(np.isfinite(m.affinity)) and m.affinity.shape == (pair.source.n,)
+
+
+def test_reduced_refined_match_covers_every_vertex(pair, reduced_morph):
+    """Refined (the default) on the reduced path: every vertex of the source matched (not only the
+    150 sampled nodes), to any target vertex, more precisely than the paper's rule on the nodes."""
+    m = reduced_morph.match
+    assert np.all(m.target_index >= 0) and m.target_index.shape == (pair.source.n,)
+    assert len(np.unique(m.target_index)) > 0.6 * pair.target.n
+    assert m.positions.shape == pair.source.points.shape and np.all(np.isfinite(m.positions))
+    ang = correspondence_angles(pair, m.target_index)
+    paper = mm.match(pair.source, pair.target, scale="reduced", nodes=150, refine="none")
+    assert np.median(ang) < np.nanmedian(correspondence_angles(pair, paper.target_index))
 
 
 def test_auto_picks_dense_for_small_and_reduced_for_large():
@@ -216,10 +229,16 @@ def test_reduced_bar_morph_reaches_the_target(make):
     the diagonal from 0.062).  With it, the last frame is close to the target."""
     from modalmorph.synthetic import contour_pair
     p = surface_pair(600, 540, seed=0) if make == "surface" else contour_pair(600, 540, seed=0)
-    r = mm.morph(p.source, p.target, element="axial", scale="reduced")
+    # The paper's goals are target vertices, so the vertex-to-vertex distance falls to ~0.
+    r = mm.morph(p.source, p.target, element="axial", scale="reduced", refine="none")
     assert r.params["scale_used"] == "reduced" and r.params["residual_share"] > 0.05
     dist = r.metrics["mean_distance"]
     assert dist[-1] < 0.1 * dist[0] and dist[-1] < 0.005
+    assert np.all(np.isfinite(r.frames))
+    # Refined goals lie on the target's cells, between its vertices: the morph must reach them.
+    r = mm.morph(p.source, p.target, element="axial", scale="reduced")
+    diag = np.linalg.norm(np.ptp(p.target.points, axis=0))
+    assert np.median(np.linalg.norm(r.frames[-1] - r.targets, axis=1)) < 1e-3 * diag
     assert np.all(np.isfinite(r.frames))
 
 

@@ -17,7 +17,7 @@ from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, Transition, solve
 from .errors import ModalMorphError
-from .geometry import (Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
+from .geometry import (Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
                        symmetric_distances)
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
@@ -27,8 +27,7 @@ from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
 from .correspond.unmatched import node_targets
-from .correspond.refine import DEFORMATION_MODES, register_vertices, vertex_basis
-from .cells import closest_points
+from .correspond.vertices import refined_vertices
 
 Progress = Optional[Callable[[float, str], None]]
 
@@ -202,7 +201,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
         info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
-    match = _vertex_matches(models, match, opts)
+    match = _vertex_matches(models, match, mm, opts)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
 
@@ -213,7 +212,7 @@ def _radius(models: _Models, opts: Options) -> float:
     return opts.radius if opts.radius is not None else 2.0 * mean_spacing(models.target.points[models.target_nodes()])
 
 
-def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
+def _vertex_matches(models: _Models, match: Match, mm: ModalMatch, opts: Options) -> Match:
     """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
     registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
     ``refine='none'`` the paper's targets (:func:`node_targets`)."""
@@ -221,27 +220,15 @@ def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
     if opts.refine == "none":
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
-    f1, f2 = models.frame1, frame_of(T.points)
-    V1, V2 = f1.apply(S.points), f2.apply(T.points)
     reduced = models.nodes1 is not None
-    Phi, lam = vertex_basis(models.modes1, DEFORMATION_MODES, V1, models.X1 if reduced else None,
-                            models.sigma)
-    rows = np.flatnonzero(match.target_index >= 0)
-    reg = register_vertices(V1, V2, Phi, lam, rows, match.target_index[rows])
-    close = closest_points(Shape(V2, T.lines, T.polys), reg.positions)
-    confidence = reg.confidence(close.points)
-    positions = f2.undo(close.points)
-    target_index = point_tree(T.points).query(positions)[1].astype(np.int64)
-    target_index[confidence < opts.min_confidence] = -1
-    # The registration's similarity in input units: y = f2.undo(s R f1.apply(x) + t).
-    s, R, t = reg.similarity.scale, reg.similarity.rotation, reg.similarity.translation
-    scale = s * f2.scale / f1.scale
-    info = dict(match.info, refine=dict(method="modal-cpd", iterations=reg.iterations,
-                                        sigma=float(np.sqrt(reg.sigma2)) * f2.scale,
-                                        deformation_modes=int(lam.size)))
-    return replace(match, target_index=target_index, rotation=R, scale=scale,
-                   translation=f2.scale * t + f2.centre - scale * f1.centre @ R.T,
-                   positions=positions, confidence=confidence, info=info)
+    vm = refined_vertices(S, T, models.frame1, models.modes1, mm, match.target_index,
+                          (models.X1, models.X2) if reduced else None, models.sigma, opts.min_confidence)
+    kept = vm.target_index >= 0
+    sim = (fit_similarity(S.points[kept], vm.positions[kept]) if np.count_nonzero(kept) > S.dim
+           else Similarity(match.rotation, match.scale, match.translation))
+    return replace(match, target_index=vm.target_index, rotation=sim.rotation, scale=sim.scale,
+                   translation=sim.translation, positions=vm.positions, confidence=vm.confidence,
+                   info=dict(match.info, refine=vm.info))
 
 
 def _mode_info(modes: Modes) -> dict:

@@ -17,10 +17,12 @@ from typing import Optional
 import numpy as np
 from scipy.linalg import solve
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from ..fem.modes import Modes
 from ..fem.reduced import farthest_point_sample, interpolate
 from ..geometry import Similarity, fit_similarity
+from .matching import AFFINITY_FLOOR
 
 #: Weight of the uniform outlier component in the mixture (CPD's w).  0.1 lets a tenth of the
 #: target be unexplained (a missing base, a part cut off by the field of view) without dragging
@@ -35,20 +37,25 @@ NEIGHBOURS = 8
 #: sigma^2 / s^2), lam_k its eigenvalue over the lowest elastic one.  While sigma is large (early)
 #: the registration is nearly a similarity; as sigma falls to the residual, the low modes follow
 #: the data and the high ones stay damped.
-STIFFNESS = 1.0
-#: Total weight of the modal matches, kept as soft landmarks in every M-step, as a share of the
-#: posterior mass: without them the EM slides along a contour or spins about a symmetry axis,
-#: where the mixture likelihood is flat.
-LANDMARK_WEIGHT = 1.0
+STIFFNESS = 30.0
+#: Weight of the modal affinity in the posterior: a pair at the median affinity of the modal
+#: matches costs this much in the exponent, as a squared distance of FEATURE_WEIGHT^(1/2) sigma
+#: would.  Where a contour or a near-symmetric surface lets the source slide along the target at
+#: no cost in distance, the features keep the material correspondence the modal matching found
+#: (synthetic contour: precision 0.82 without, 1.00 with 0.1); larger weights let wrong modal
+#: matches pull the registration off (Sunnybrook HF slice 3: 1.00 at 0, 0.71 at 0.1, 0.38 at 1).
+FEATURE_WEIGHT = 0.1
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
-MAX_ITERATIONS = 60
+MAX_ITERATIONS = 150
 TOLERANCE = 1e-4
-#: Points per shape the EM is fitted on (farthest-point samples of larger shapes): the r + 7
-#: parameters of the motion are determined many times over by a few thousand points, and every
-#: vertex then moves by the fitted field.
-FIT_POINTS = 3000
+#: Farthest-point samples per shape of the coarse EM (exact posterior, O(m^2) per iteration), and
+#: of the fine EM on larger shapes (k-nearest posterior).  The r + 7 parameters of the motion are
+#: determined many times over by a thousand points; the fine stage settles them at the spacing
+#: of a few thousand, and every vertex then moves by the fitted field.
+COARSE_POINTS = 1000
+FIT_POINTS = 4000
 #: Smallest sigma^2 (normalised units^2): an exact self-match drives sigma^2 to zero.
 SIGMA2_FLOOR = 1e-12
 
@@ -94,30 +101,58 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
     return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
 
 
-def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: int):
-    """Posterior masses of the mixture truncated to each target point's k nearest source points.
+def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
+           features: Optional[tuple] = None):
+    """Posterior masses of the mixture: exact when ``k`` is None, else truncated to each target
+    point's k nearest source points (a k-d tree query, O(n2 k log n1)).
+
+    ``features`` = (FY (n1, q), FZ (n2, q)) adds |fz_j - fy_i|^2 to |z_j - y_i|^2 / sigma^2 in
+    every exponent (the modal affinity, scaled; see :func:`feature_vectors`), or a precomputed
+    (n2, n1) matrix of it for the exact posterior.
 
     Returns P1 (n1,) = sum_j P_ij, PZ (n1, dim) = sum_j P_ij z_j, sum_ij P_ij |z_j|^2 and
     N_P = sum_ij P_ij.
     """
     n1, dim = Y.shape
-    k = int(min(k, n1))
-    d, idx = cKDTree(Y).query(Z, k=k, workers=-1)
-    if k == 1:
-        d, idx = d[:, None], idx[:, None]
-    d2 = d * d
-    # Shift by each row's smallest exponent for the sums, then undo it in the outlier term, so
-    # a tiny sigma^2 cannot underflow every Gaussian of a row to zero.
-    e = -0.5 * d2 / sigma2
-    top = e[:, :1]
+    if k is None or k >= n1:
+        e = cdist(Z, Y, "sqeuclidean") / sigma2
+        if features is not None:
+            e += features if isinstance(features, np.ndarray) else cdist(features[1], features[0], "sqeuclidean")
+        idx = None
+    else:
+        d, idx = cKDTree(Y).query(Z, k=int(k), workers=-1)
+        idx = idx.reshape(Z.shape[0], -1)
+        e = (d * d).reshape(idx.shape) / sigma2
+        if features is not None:
+            FY, FZ = features
+            e += np.sum((FY[idx] - FZ[:, None, :]) ** 2, axis=2)
+    e *= -0.5
+    # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
+    # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
+    top = np.max(e, axis=1, keepdims=True)
     g = np.exp(e - top)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     P = g / (np.sum(g, axis=1, keepdims=True) + c * np.exp(-top))
+    rows = P.sum(axis=1)
+    pzz = float(rows @ np.sum(Z * Z, axis=1))
+    if idx is None:
+        return P.sum(axis=0), P.T @ Z, pzz, float(rows.sum())
     flat, p = idx.ravel(), P.ravel()
     P1 = np.bincount(flat, weights=p, minlength=n1)
-    PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], k), minlength=n1)
+    kk = idx.shape[1]
+    PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], kk), minlength=n1)
                           for a in range(dim)])
-    return P1, PZ, float(np.sum(P.sum(axis=1) * np.sum(Z * Z, axis=1))), float(np.sum(p))
+    return P1, PZ, pzz, float(rows.sum())
+
+
+def feature_vectors(F1: np.ndarray, F2: np.ndarray, matched_affinity: float,
+                    weight: float = FEATURE_WEIGHT) -> tuple[np.ndarray, np.ndarray]:
+    """The modal features (n, dim, p) of both shapes as rows (n, dim p), scaled so that
+    |f1_i - f2_j|^2 = weight Z_ij / median matched Z (Z the modal affinity, the squared feature
+    distance over p): a typical right pair costs ``weight`` in the exponent, a random pair about
+    10-30 times more."""
+    scale = np.sqrt(weight / (F1.shape[2] * max(float(matched_affinity), AFFINITY_FLOOR)))
+    return F1.reshape(F1.shape[0], -1) * scale, F2.reshape(F2.shape[0], -1) * scale
 
 
 def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray) -> Similarity:
@@ -145,9 +180,10 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
 
 
 def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
-             sigma2: float, landmarks: Optional[tuple] = None, landmark_weight: float = LANDMARK_WEIGHT,
-             outlier: float = OUTLIER, neighbours: int = NEIGHBOURS, stiffness: float = STIFFNESS,
-             iterations: int = MAX_ITERATIONS, tolerance: float = TOLERANCE) -> Registration:
+             sigma2: float, weights: Optional[np.ndarray] = None, features: Optional[tuple] = None,
+             outlier: float = OUTLIER, neighbours: Optional[int] = NEIGHBOURS,
+             stiffness: float = STIFFNESS, iterations: int = MAX_ITERATIONS,
+             tolerance: float = TOLERANCE) -> Registration:
     """EM registration of source points X onto target points Z.
 
     Parameters
@@ -157,45 +193,42 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     Z : (n2, dim) array
         Target points, normalised target frame.
     Phi : (n1, dim, r) array
-        Displacement basis at the source points (elastic modes, unit RMS displacement each).
+        Displacement basis at the source points (elastic modes, unit RMS displacement each);
+        r = 0 registers by the similarity alone.
     lam : (r,) array
         The modes' eigenvalues over the lowest elastic one (dimensionless, > 0).
     start : Similarity
-        Initial s, R, t (from the modal matching); w starts at 0.
+        Initial s, R, t.
     sigma2 : float
-        Initial variance, normalised units^2 (from the modal matching's residuals).
-    landmarks : (XL (m, dim), PhiL (m, dim, r), ZL (m, dim)) or None
-        The modal matches: source points, their basis rows and their partners, kept as soft
-        landmarks in every M-step.
-    landmark_weight : float
-        Their total weight as a share of the posterior mass N_P, dimensionless.
+        Initial variance, normalised units^2.
+    weights : (r,) array or None
+        Initial modal amplitudes w (None: 0).
+    features : (FX (n1, q), FZ (n2, q)) or None
+        Modal features of the points (:func:`feature_vectors`), added to the posterior.
+    outlier, neighbours, stiffness : float, int or None, float
+        See :data:`OUTLIER`, :data:`NEIGHBOURS` (None: exact posterior), :data:`STIFFNESS`.
+    iterations, tolerance : int, float
+        Most EM iterations; stop once sigma^2 changes by less than ``tolerance`` of itself.
 
     Returns
     -------
     Registration
     """
     n1, dim = X.shape
-    sim, w = start, np.zeros(Phi.shape[2])
+    sim = start
+    w = np.zeros(Phi.shape[2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
-    if landmarks is not None and len(landmarks[0]):
-        XL, PhiL, ZL = landmarks
-        Xa, Phia = np.concatenate([X, XL]), np.concatenate([Phi, PhiL])
-    else:
-        XL, Xa, Phia = None, X, Phi
-    Y = sim.apply(X)
+    Y = sim.apply(X + Phi @ w)
+    if features is not None and (neighbours is None or neighbours >= n1):
+        features = cdist(features[1], features[0], "sqeuclidean")     # constant: once
     iteration = 0
     for iteration in range(1, iterations + 1):
-        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours)
+        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, features)
         if n_p <= 1e-12:
             break
-        if XL is not None:
-            beta = np.full(XL.shape[0], landmark_weight * n_p / XL.shape[0])
-            P1a = np.concatenate([P1, beta])
-            PZa = np.concatenate([PZ, beta[:, None] * ZL])
-        else:
-            P1a, PZa = P1, PZ
-        sim = m_step_similarity(Xa + Phia @ w, P1a, PZa)
-        w = m_step_modes(Xa, Phia, lam, sim, P1a, PZa, sigma2, float(np.sum(P1a)), stiffness)
+        sim = m_step_similarity(X + Phi @ w, P1, PZ)
+        if w.size:
+            w = m_step_modes(X, Phi, lam, sim, P1, PZ, sigma2, n_p, stiffness)
         Y = sim.apply(X + Phi @ w)
         # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
         residual = pzz - 2.0 * float(np.sum(PZ * Y)) + float(P1 @ np.sum(Y * Y, axis=1))
@@ -232,22 +265,44 @@ def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional
     return Phi, np.maximum(lam, 1.0)
 
 
-def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
-                      rows: np.ndarray, cols: np.ndarray, fit_points: int = FIT_POINTS,
-                      **options) -> Registration:
-    """:func:`register` started from the modal matches (vertex pairs ``rows`` -> ``cols``),
-    fitted on at most ``fit_points`` farthest-point samples of each shape, then evaluated at every
-    source vertex: the returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.
+def spread_variance(Y: np.ndarray, Z: np.ndarray) -> float:
+    """CPD's start sigma^2: the mean squared distance over every pair (y_i, z_j), per coordinate,
+    in O(n1 + n2): E|z - y|^2 = E|z|^2 + E|y|^2 - 2 E[z] . E[y]."""
+    my, mz = Y.mean(axis=0), Z.mean(axis=0)
+    total = np.mean(np.sum(Y * Y, axis=1)) + np.mean(np.sum(Z * Z, axis=1)) - 2.0 * float(my @ mz)
+    return float(total) / Y.shape[1]
 
-    The start is the similarity fitted to the matches, w = 0, and sigma^2 their mean squared
-    residual per coordinate (a wrong modal match widens the start, as CPD's global start would).
-    ``options`` are those of :func:`register`.
+
+def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                      start: Similarity, features: Optional[tuple] = None, **options) -> Registration:
+    """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
+
+    Started from ``start`` (the similarity fitted to the modal matches: the orientation the modal
+    stage settled on) with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the modal
+    start sets the basin and the data the rest.  Coarse to fine: the EM runs with the exact
+    posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
+    shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
+    :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
+    returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``features`` are the
+    vertices' (FX (n1, q), FZ (n2, q)) of :func:`feature_vectors`; ``options`` are those of
+    :func:`register`.
     """
-    dim = V1.shape[1]
-    start = fit_similarity(V1[rows], V2[cols])
-    sigma2 = float(np.mean(np.sum((V2[cols] - start.apply(V1[rows])) ** 2, axis=1))) / dim
-    s1 = farthest_point_sample(V1, fit_points) if V1.shape[0] > fit_points else slice(None)
-    s2 = farthest_point_sample(V2, fit_points) if V2.shape[0] > fit_points else slice(None)
-    reg = register(V1[s1], V2[s2], Phi[s1], lam, start, sigma2,
-                   landmarks=(V1[rows], Phi[rows], V2[cols]), **options)
-    return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights))
+    def pick(a, b):
+        return None if features is None else (features[0][a], features[1][b])
+
+    c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
+    X, Z = V1[c1], V2[c2]
+    reg = register(X, Z, Phi[c1], lam, start, spread_variance(start.apply(X), Z),
+                   features=pick(c1, c2), **dict(options, neighbours=None))
+    iterations = reg.iterations
+    if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
+        f1, f2 = _samples(V1, FIT_POINTS), _samples(V2, FIT_POINTS)
+        reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
+                       features=pick(f1, f2), **options)
+        iterations += reg.iterations
+    return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights), iterations=iterations)
+
+
+def _samples(points: np.ndarray, m: int):
+    """All rows (a slice) when there are at most m, else a farthest-point sample of m."""
+    return slice(None) if points.shape[0] <= m else farthest_point_sample(points, m)

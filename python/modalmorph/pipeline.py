@@ -201,7 +201,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
         info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
-    match = _vertex_matches(models, match, mm, opts)
+    match = _vertex_matches(models, match, opts)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
 
@@ -212,7 +212,7 @@ def _radius(models: _Models, opts: Options) -> float:
     return opts.radius if opts.radius is not None else 2.0 * mean_spacing(models.target.points[models.target_nodes()])
 
 
-def _vertex_matches(models: _Models, match: Match, mm: ModalMatch, opts: Options) -> Match:
+def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
     """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
     registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
     ``refine='none'`` the paper's targets (:func:`node_targets`)."""
@@ -220,9 +220,9 @@ def _vertex_matches(models: _Models, match: Match, mm: ModalMatch, opts: Options
     if opts.refine == "none":
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
-    reduced = models.nodes1 is not None
-    vm = refined_vertices(S, T, models.frame1, models.modes1, mm, match.target_index,
-                          (models.X1, models.X2) if reduced else None, models.sigma, opts.min_confidence)
+    vm = refined_vertices(S, T, models.frame1, models.modes1, match.target_index,
+                          models.X1 if models.nodes1 is not None else None, models.sigma,
+                          opts.min_confidence)
     kept = vm.target_index >= 0
     sim = (fit_similarity(S.points[kept], vm.positions[kept]) if np.count_nonzero(kept) > S.dim
            else Similarity(match.rotation, match.scale, match.translation))

@@ -144,7 +144,7 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
     n1 = X1.shape[0]
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs])
     if max(n1, X2.shape[0]) <= SEED_NODES:
-        rows, cols, z, row_min, iteration, applied, F2a = _dense(X1, X2, F1, F2, runs, rule, max_affinity)
+        rows, cols, z, row_min, iteration, applied = _dense(X1, X2, F1, F2, runs, rule, max_affinity)
         info.update(matcher="dense affinity (no more nodes than the seeds)")
     else:
         s1, s2 = farthest_point_sample(X1, SEED_NODES), farthest_point_sample(X2, SEED_NODES)
@@ -154,8 +154,8 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
         start = best_alternation(X1[t1], X2[t2], F1[t1], F2[t2], runs, rule, max_affinity)[3]
         _, rows, cols, rotation, _, maps = alternate(X1[s1], X2[s2], F1[s1], F2[s2], runs, start, rule,
                                                      max_affinity, MAX_ITERATIONS)
-        rows, cols, z, row_min, iteration, applied, F2a = _refine(X1, X2, F1, F2, runs, s1[rows], s2[cols],
-                                                                  s1, rotation, maps, rule, max_affinity, k)
+        rows, cols, z, row_min, iteration, applied = _refine(X1, X2, F1, F2, runs, s1[rows], s2[cols],
+                                                             s1, rotation, maps, rule, max_affinity, k)
         info.update(seed_nodes=SEED_NODES,
                     matcher=(f"candidates (k={k} of {PROPOSALS} proposals around {SEED_NODES} "
                              "seed correspondences)"))
@@ -164,7 +164,7 @@ def candidate_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes
     aff = row_min.copy()
     aff[rows] = z
     info.update(iterations=iteration, assignment=applied)
-    return ModalMatch(target_index=target_index, affinity=aff, info=info, features=(F1, F2a))
+    return ModalMatch(target_index=target_index, affinity=aff, info=info)
 
 
 def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
@@ -182,14 +182,14 @@ def _step(X1, X2, F1, F2a, rule, max_affinity, candidates):
 
 def _dense(X1, X2, F1, F2, runs, rule, max_affinity):
     """:func:`modalmorph.correspond.matching.best_alternation` with the dense affinity; (rows, cols, their
-    affinities, row minima of Z, iterations, rule, aligned target features)."""
-    Z, rows, cols, rotation, iteration, maps, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
-    return rows, cols, Z[rows, cols], np.min(Z, axis=1), iteration, rule, aligned(F2, rotation, maps, runs)
+    affinities, row minima of Z, iterations, rule)."""
+    Z, rows, cols, _, iteration, _, _ = best_alternation(X1, X2, F1, F2, runs, rule, max_affinity)
+    return rows, cols, Z[rows, cols], np.min(Z, axis=1), iteration, rule
 
 
 def _refine(X1, X2, F1, F2, runs, anchor1, anchor2, seeds1, rotation, maps, rule, max_affinity, k):
     """Alternations on the full node sets with candidates proposed around the anchors (matched seed
-    pairs); (rows, cols, z, row minima, iterations, rule applied, aligned target features)."""
+    pairs); (rows, cols, z, row minima, iterations, rule applied)."""
     dim, p = X1.shape[1], F1.shape[2]
     a = F1.reshape(F1.shape[0], -1)
     seed = np.zeros(X1.shape[0], dtype=bool)
@@ -212,7 +212,7 @@ def _refine(X1, X2, F1, F2, runs, anchor1, anchor2, seeds1, rotation, maps, rule
         anchored = seed[rows]
         if np.count_nonzero(anchored) >= dim + 1:
             anchor1, anchor2 = rows[anchored], cols[anchored]
-    return rows, cols, z, row_min, iteration, applied, F2a
+    return rows, cols, z, row_min, iteration, applied
 
 
 def _pair_affinity(F1: np.ndarray, F2: np.ndarray, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:

@@ -40,7 +40,7 @@ AFFINITY_FLOOR = 1e-6
 #: twisted one 0.64), while real failures of the given orientation score 5-7 times worse (a contour
 #: turned 45 degrees: 1.01 against 0.145).  20 % lies well between the two (see
 #: /work/shared/design/registration.md and ``docs/correspondence.md``).
-ORIENTATION_MARGIN = 0.2
+ORIENTATION_MARGIN = 0.1
 #: Turn between the start rotations, degrees.
 START_ANGLE = 25.0
 #: Two principal variances of the source within this ratio make it near-symmetric about the third
@@ -53,17 +53,11 @@ MAX_ITERATIONS = 12
 
 @dataclass(frozen=True)
 class ModalMatch:
-    """Correspondences in normalised coordinates, before they are turned into a public Match.
-
-    ``features`` holds the compared node features of both models, (n1, dim, p) and (n2, dim, p),
-    the target's turned into the source's frame and mixed by the fitted block maps, so that
-    their squared distance over p is the affinity Z (the refinement's E-step uses them).
-    """
+    """Correspondences in normalised coordinates, before they are turned into a public Match."""
 
     target_index: np.ndarray
     affinity: np.ndarray
     info: dict
-    features: tuple = ()
 
 
 def features(modes: Modes, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -257,13 +251,12 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     F1, l1 = features(modes1, count)
     F2, l2 = features(modes2, count)
     runs = blocks(l1, l2)
-    Z, rows, cols, rotation, iteration, maps, orientation = best_alternation(X1, X2, F1, F2, runs, rule,
-                                                                             max_affinity)
+    Z, rows, cols, _, iteration, _, orientation = best_alternation(X1, X2, F1, F2, runs, rule,
+                                                                   max_affinity)
     target_index = np.full(X1.shape[0], -1, dtype=np.int64)
     target_index[rows] = cols
     aff = np.min(Z, axis=1)
     aff[rows] = Z[rows, cols]
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
                 assignment=rule, orientation=orientation)
-    return ModalMatch(target_index=target_index, affinity=aff, info=info,
-                      features=(F1, aligned(F2, rotation, maps, runs)))
+    return ModalMatch(target_index=target_index, affinity=aff, info=info)

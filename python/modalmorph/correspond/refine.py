@@ -22,7 +22,6 @@ from scipy.spatial.distance import cdist
 from ..fem.modes import Modes
 from ..fem.reduced import farthest_point_sample, interpolate
 from ..geometry import Similarity, fit_similarity
-from .matching import AFFINITY_FLOOR
 
 #: Weight of the uniform outlier component in the mixture (CPD's w).  0.1 lets a tenth of the
 #: target be unexplained (a missing base, a part cut off by the field of view) without dragging
@@ -38,13 +37,6 @@ NEIGHBOURS = 8
 #: the registration is nearly a similarity; as sigma falls to the residual, the low modes follow
 #: the data and the high ones stay damped.
 STIFFNESS = 30.0
-#: Weight of the modal affinity in the posterior: a pair at the median affinity of the modal
-#: matches costs this much in the exponent, as a squared distance of FEATURE_WEIGHT^(1/2) sigma
-#: would.  Where a contour or a near-symmetric surface lets the source slide along the target at
-#: no cost in distance, the features keep the material correspondence the modal matching found
-#: (synthetic contour: precision 0.82 without, 1.00 with 0.1); larger weights let wrong modal
-#: matches pull the registration off (Sunnybrook HF slice 3: 1.00 at 0, 0.71 at 0.1, 0.38 at 1).
-FEATURE_WEIGHT = 0.1
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
@@ -101,14 +93,9 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
     return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
 
 
-def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
-           features: Optional[tuple] = None):
+def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int]):
     """Posterior masses of the mixture: exact when ``k`` is None, else truncated to each target
     point's k nearest source points (a k-d tree query, O(n2 k log n1)).
-
-    ``features`` = (FY (n1, q), FZ (n2, q)) adds |fz_j - fy_i|^2 to |z_j - y_i|^2 / sigma^2 in
-    every exponent (the modal affinity, scaled; see :func:`feature_vectors`), or a precomputed
-    (n2, n1) matrix of it for the exact posterior.
 
     Returns P1 (n1,) = sum_j P_ij, PZ (n1, dim) = sum_j P_ij z_j, sum_ij P_ij |z_j|^2 and
     N_P = sum_ij P_ij.
@@ -116,23 +103,20 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     n1, dim = Y.shape
     if k is None or k >= n1:
         e = cdist(Z, Y, "sqeuclidean") / sigma2
-        if features is not None:
-            e += features if isinstance(features, np.ndarray) else cdist(features[1], features[0], "sqeuclidean")
         idx = None
     else:
         d, idx = cKDTree(Y).query(Z, k=int(k), workers=-1)
         idx = idx.reshape(Z.shape[0], -1)
         e = (d * d).reshape(idx.shape) / sigma2
-        if features is not None:
-            FY, FZ = features
-            e += np.sum((FY[idx] - FZ[:, None, :]) ** 2, axis=2)
     e *= -0.5
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
     top = np.max(e, axis=1, keepdims=True)
     g = np.exp(e - top)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
-    P = g / (np.sum(g, axis=1, keepdims=True) + c * np.exp(-top))
+    # c exp(-top), capped where the outlier alone explains the row (exp would overflow).
+    uniform = np.exp(np.minimum(np.log(c) - top, 700.0))
+    P = g / (np.sum(g, axis=1, keepdims=True) + uniform)
     rows = P.sum(axis=1)
     pzz = float(rows @ np.sum(Z * Z, axis=1))
     if idx is None:
@@ -143,16 +127,6 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], kk), minlength=n1)
                           for a in range(dim)])
     return P1, PZ, pzz, float(rows.sum())
-
-
-def feature_vectors(F1: np.ndarray, F2: np.ndarray, matched_affinity: float,
-                    weight: float = FEATURE_WEIGHT) -> tuple[np.ndarray, np.ndarray]:
-    """The modal features (n, dim, p) of both shapes as rows (n, dim p), scaled so that
-    |f1_i - f2_j|^2 = weight Z_ij / median matched Z (Z the modal affinity, the squared feature
-    distance over p): a typical right pair costs ``weight`` in the exponent, a random pair about
-    10-30 times more."""
-    scale = np.sqrt(weight / (F1.shape[2] * max(float(matched_affinity), AFFINITY_FLOOR)))
-    return F1.reshape(F1.shape[0], -1) * scale, F2.reshape(F2.shape[0], -1) * scale
 
 
 def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray) -> Similarity:
@@ -180,8 +154,8 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
 
 
 def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
-             sigma2: float, weights: Optional[np.ndarray] = None, features: Optional[tuple] = None,
-             outlier: float = OUTLIER, neighbours: Optional[int] = NEIGHBOURS,
+             sigma2: float, weights: Optional[np.ndarray] = None, outlier: float = OUTLIER,
+             neighbours: Optional[int] = NEIGHBOURS,
              stiffness: float = STIFFNESS, iterations: int = MAX_ITERATIONS,
              tolerance: float = TOLERANCE) -> Registration:
     """EM registration of source points X onto target points Z.
@@ -203,8 +177,6 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         Initial variance, normalised units^2.
     weights : (r,) array or None
         Initial modal amplitudes w (None: 0).
-    features : (FX (n1, q), FZ (n2, q)) or None
-        Modal features of the points (:func:`feature_vectors`), added to the posterior.
     outlier, neighbours, stiffness : float, int or None, float
         See :data:`OUTLIER`, :data:`NEIGHBOURS` (None: exact posterior), :data:`STIFFNESS`.
     iterations, tolerance : int, float
@@ -219,11 +191,9 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     w = np.zeros(Phi.shape[2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
     Y = sim.apply(X + Phi @ w)
-    if features is not None and (neighbours is None or neighbours >= n1):
-        features = cdist(features[1], features[0], "sqeuclidean")     # constant: once
     iteration = 0
     for iteration in range(1, iterations + 1):
-        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, features)
+        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours)
         if n_p <= 1e-12:
             break
         sim = m_step_similarity(X + Phi @ w, P1, PZ)
@@ -250,7 +220,7 @@ def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional
 
     On the reduced Sclaroff path (``nodes`` the model's nodes and ``sigma`` its Gaussian width,
     normalised units) every vertex's displacement is the element's interpolation
-    u(X) = sum_k c_k g_k(X) (:func:`modalmorph.fem.reduced.interpolate`); otherwise every vertex is
+    u(X) = R(X) a + sum_k c_k g_k(X) (:func:`modalmorph.fem.reduced.interpolate`); otherwise every vertex is
     a model node and the modes are read as they are.
     """
     idx = modes.elastic[:max(1, int(count))]
@@ -259,7 +229,8 @@ def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional
     if nodes is None:
         Phi = modes.vectors[:, :, idx] / rms
     else:
-        Phi = interpolate(vertices, nodes, sigma, modes.coefficients[:, idx] / rms)
+        rigid = None if modes.rigid_coefficients is None else modes.rigid_coefficients[:, idx] / rms
+        Phi = interpolate(vertices, nodes, sigma, modes.coefficients[:, idx] / rms, rigid)
         Phi = Phi.reshape(vertices.shape[0], vertices.shape[1], idx.size)
     lam = modes.values[idx] / max(float(modes.values[idx[0]]), np.finfo(float).tiny)
     return Phi, np.maximum(lam, 1.0)
@@ -274,7 +245,7 @@ def spread_variance(Y: np.ndarray, Z: np.ndarray) -> float:
 
 
 def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
-                      start: Similarity, features: Optional[tuple] = None, **options) -> Registration:
+                      start: Similarity, **options) -> Registration:
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
     Started from ``start`` (the similarity fitted to the modal matches: the orientation the modal
@@ -283,22 +254,17 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
-    returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``features`` are the
-    vertices' (FX (n1, q), FZ (n2, q)) of :func:`feature_vectors`; ``options`` are those of
+    returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``options`` are those of
     :func:`register`.
     """
-    def pick(a, b):
-        return None if features is None else (features[0][a], features[1][b])
-
     c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
     X, Z = V1[c1], V2[c2]
     reg = register(X, Z, Phi[c1], lam, start, spread_variance(start.apply(X), Z),
-                   features=pick(c1, c2), **dict(options, neighbours=None))
+                   **dict(options, neighbours=None))
     iterations = reg.iterations
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
         f1, f2 = _samples(V1, FIT_POINTS), _samples(V2, FIT_POINTS)
-        reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
-                       features=pick(f1, f2), **options)
+        reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights, **options)
         iterations += reg.iterations
     return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights), iterations=iterations)
 

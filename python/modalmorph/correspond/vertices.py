@@ -11,14 +11,12 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from ..cells import closest_points
 from ..fem.modes import Modes
 from ..geometry import Frame, fit_similarity, frame_of, point_tree
 from ..shape import Shape
-from .matching import ModalMatch
-from .refine import DEFORMATION_MODES, feature_vectors, register_vertices, vertex_basis
+from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 
 
 @dataclass(frozen=True)
@@ -43,8 +41,8 @@ class VertexMatch:
     info: dict
 
 
-def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes, mm: ModalMatch,
-                     node_index: np.ndarray, nodes: Optional[tuple] = None,
+def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
+                     node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
                      sigma: Optional[float] = None, min_confidence: float = 0.0) -> VertexMatch:
     """Refine the modal matching of ``source`` to ``target`` and match every source vertex.
 
@@ -56,13 +54,11 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         The source's normalising frame (the target's is recomputed: centroid and RMS radius).
     modes1 : Modes
         The source model's modes (on every vertex, or on the sampled nodes).
-    mm : ModalMatch
-        The modal matching of the model nodes (its features and affinities are used).
     node_index : (n1,) int array
         The modal matches as source vertex -> target vertex (-1 unmatched).
-    nodes : (X1 (m1, dim), X2 (m2, dim)) or None
-        The model nodes of both shapes in their normalised frames on the reduced Sclaroff path,
-        else None (every vertex is a node).
+    nodes : (m1, dim) array or None
+        The source model's nodes in its normalised frame on the reduced Sclaroff path, else None
+        (every vertex is a node).
     sigma : float or None
         The Gaussian width of the reduced Sclaroff model, normalised units.
     min_confidence : float
@@ -70,18 +66,10 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     """
     frame2 = frame_of(target.points)
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
-    interpolated = nodes is not None and modes1.coefficients is not None
-    Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes[0] if interpolated else None, sigma)
-    # Each vertex carries the modal features of its model node: itself, or on the reduced path the
-    # nearest sampled node.
-    F1, F2 = mm.features
-    if nodes is not None:
-        F1 = F1[cKDTree(nodes[0]).query(V1)[1]]
-        F2 = F2[cKDTree(nodes[1]).query(V2)[1]]
-    features = feature_vectors(F1, F2, float(np.median(mm.affinity[mm.target_index >= 0])))
+    Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     rows = np.flatnonzero(node_index >= 0)
     start = fit_similarity(V1[rows], V2[node_index[rows]])
-    reg = register_vertices(V1, V2, Phi, lam, start, features)
+    reg = register_vertices(V1, V2, Phi, lam, start)
     close = closest_points(Shape(V2, target.lines, target.polys), reg.positions)
     confidence = reg.confidence(close.points)
     positions = frame2.undo(close.points)

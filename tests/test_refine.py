@@ -1,0 +1,255 @@
+"""The modal-CPD refinement (correspond/refine.py, correspond/vertices.py) and the given-orientation
+rule (correspond/matching.py): EM steps against their closed forms, exact recovery of a motion in
+the model's own span, every vertex matched, invariances, and precision on real shapes against
+rigid CPD."""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+from scipy.spatial.transform import Rotation
+
+import modalmorph as mm
+from modalmorph.correspond import matching, refine
+from modalmorph.fem.modes import gaussian_modes
+from modalmorph.geometry import Similarity, fit_similarity, frame_of
+from modalmorph.materials import material_from
+from modalmorph.shape import Shape
+from modalmorph import synthetic
+
+MAT = material_from("polyethylene", None, None, None)
+
+
+def _ellipse(n, a=1.3, b=1.0, phase=0.0):
+    t = 2 * np.pi * (np.arange(n) + phase) / n
+    return np.column_stack([a * np.cos(t), b * np.sin(t) + 0.2 * np.cos(3 * t)])
+
+
+# ----------------------------------------------------------------------------- EM steps
+
+def test_truncated_posterior_equals_the_exact_one_with_every_neighbour():
+    rng = np.random.default_rng(0)
+    Y, Z = rng.normal(size=(40, 3)), rng.normal(size=(35, 3))
+    exact = refine.e_step(Y, Z, 0.3, 0.1, None)
+    full = refine.e_step(Y, Z, 0.3, 0.1, 39)                 # k = n1 - 1: one term truncated
+    every = refine.e_step(Y, Z, 0.3, 0.1, 40)
+    for a, b in zip(exact, every):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+    assert not np.allclose(exact[0], full[0], rtol=1e-12)
+    # Against the CPD posterior written out: P_ij = g_ij / (sum_i g_ij + c).
+    g = np.exp(-np.sum((Z[:, None] - Y[None]) ** 2, axis=2) / (2 * 0.3))
+    c = (2 * np.pi * 0.3) ** 1.5 * 0.1 / 0.9 * 40 / 35
+    P = g / (g.sum(axis=1, keepdims=True) + c)
+    np.testing.assert_allclose(exact[0], P.sum(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(exact[1], P.T @ Z, rtol=1e-12)
+
+
+def test_posterior_survives_a_tiny_variance():
+    """sigma^2 = 1e-9: a target point on a source point is explained by it (posterior 1), one 0.2
+    away by the outlier component (posterior 0), without overflow or NaN."""
+    Y = np.array([[0.0, 0.0], [1.0, 0.0]])
+    Z = np.array([[0.0, 0.0], [1.0, 0.2]])
+    with np.errstate(over="raise", invalid="raise", divide="raise"):
+        P1, PZ, _, n_p = refine.e_step(Y, Z, 1e-9, 0.1, None)
+    assert np.all(np.isfinite(P1)) and np.all(np.isfinite(PZ))
+    np.testing.assert_allclose(P1, [1.0, 0.0], atol=1e-12)
+
+
+def test_modal_m_step_solves_the_regularised_normal_equations():
+    rng = np.random.default_rng(1)
+    n, dim, r = 30, 3, 5
+    X, Phi, lam = rng.normal(size=(n, dim)), rng.normal(size=(n, dim, r)), np.linspace(1, 9, r)
+    P1, PZ = rng.uniform(0.2, 1.0, n), rng.normal(size=(n, dim))
+    sim = Similarity(Rotation.from_rotvec([0.2, -0.1, 0.3]).as_matrix(), 1.3, np.array([0.1, 0.0, -0.2]))
+    sigma2, n_p, alpha = 0.05, float(P1.sum()), 2.0
+    w = refine.m_step_modes(X, Phi, lam, sim, P1, PZ, sigma2, n_p, alpha)
+    # Minimiser of sum_i P1_i |zhat_i - s R (x_i + Phi_i w) - t|^2 / (2 sigma^2) + alpha N_P/2 w' L w.
+    zhat = PZ / P1[:, None]
+    A = np.sqrt(P1)[:, None, None] * sim.scale * np.einsum("ab,nbr->nar", sim.rotation, Phi)
+    b = np.sqrt(P1)[:, None] * (zhat - sim.apply(X))
+    lhs = np.vstack([A.reshape(-1, r) / np.sqrt(sigma2), np.sqrt(alpha * n_p) * np.diag(np.sqrt(lam))])
+    rhs = np.concatenate([b.ravel() / np.sqrt(sigma2), np.zeros(r)])
+    np.testing.assert_allclose(w, np.linalg.lstsq(lhs, rhs, rcond=None)[0], rtol=1e-9)
+
+
+def test_weighted_similarity_ignores_zero_weights_and_equals_unweighted_for_equal_weights():
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(20, 3))
+    truth = Similarity(Rotation.from_rotvec([0.3, 0.2, -0.4]).as_matrix(), 0.7, np.array([1.0, 2.0, 3.0]))
+    y = truth.apply(x)
+    y[:5] += rng.normal(size=(5, 3))                     # five wrong pairs, weighted 0
+    w = np.r_[np.zeros(5), np.ones(15)]
+    fit = fit_similarity(x, y, weights=w)
+    np.testing.assert_allclose(fit.rotation, truth.rotation, atol=1e-12)
+    assert fit.scale == pytest.approx(0.7, rel=1e-12)
+    same = fit_similarity(x, y, weights=np.full(20, 3.0))
+    plain = fit_similarity(x, y)
+    np.testing.assert_allclose(same.rotation, plain.rotation, atol=1e-12)
+    assert same.scale == pytest.approx(plain.scale, rel=1e-12)
+
+
+@pytest.mark.parametrize("neighbours", [None, 8])
+def test_register_recovers_a_modal_displacement_exactly(neighbours):
+    """The target is the source (same sampling) moved by a similarity and three of its own modes:
+    from that similarity and w = 0, the EM ends on the target, with w the modal amplitudes."""
+    pts = synthetic.surface_pair(200, 10, seed=1).source.points
+    X = frame_of(pts).apply(pts)
+    Phi, lam = refine.vertex_basis(gaussian_modes(X, 0.4, MAT), 10, X)
+    w_true = np.r_[0.04, -0.03, 0.02, np.zeros(7)]
+    truth = Similarity(Rotation.from_rotvec([0.2, -0.3, 0.1]).as_matrix(), 0.9, np.array([0.1, -0.05, 0.0]))
+    Z = truth.apply(X + Phi @ w_true)
+    reg = refine.register(X, Z, Phi, lam, truth, 0.01, neighbours=neighbours, stiffness=1e-4,
+                          iterations=500, tolerance=1e-12)
+    assert np.max(np.linalg.norm(reg.positions - Z, axis=1)) < 1e-4
+    np.testing.assert_allclose(reg.weights, w_true, atol=1e-3)
+
+
+# ----------------------------------------------------------------------------- orientation rule
+
+def test_near_symmetric_axes_are_found_from_the_principal_variances():
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(2000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    spheroid = u * [2.0, 1.0, 1.03]                       # symmetric about x
+    axes = matching.near_symmetric_axes(spheroid)
+    assert len(axes) == 1 and abs(axes[0][0]) > 0.99
+    assert matching.near_symmetric_axes(u * [2.0, 1.0, 0.5]) == []
+    assert len(matching.start_rotations(spheroid)) == 9 and len(matching.start_rotations(u * [2, 1, .5])) == 7
+
+
+@pytest.mark.parametrize("turned, wins", [(0.95, 0), (0.89, 1)])
+def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypatch, turned, wins):
+    """Objectives 1.0 (given orientation) and ``turned`` (the first turned start): the turned run
+    replaces the given one only below (1 - ORIENTATION_MARGIN) of its objective."""
+    X = _ellipse(30)
+    calls = []
+
+    def fake(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
+        score = 1.0 if not calls else (turned if len(calls) == 1 else 5.0)
+        calls.append(rotation)
+        return (np.full((3, 3), score), None, None, rotation, 1, None)
+
+    monkeypatch.setattr(matching, "alternate", fake)
+    run = matching.best_alternation(X, X, None, None, None, "global", 4.0)
+    assert run[-1]["start"] == wins
+    np.testing.assert_allclose(run[3], calls[wins])
+
+
+def test_contour_turned_far_is_recovered_by_a_turned_start():
+    """A real failure of the given orientation (a contour turned 45 degrees) is overruled."""
+    pair = synthetic.contour_pair(angle_deg=45.0, seed=0)
+    m = mm.match(pair.source, pair.target, refine="none")
+    assert m.info["orientation"]["start"] != 0
+    assert pair.precision_recall(m.target_index)[0] >= 0.9
+
+
+# ----------------------------------------------------------------------------- real shapes
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+
+
+def _case(name):
+    pytest.importorskip("vtkmodules")
+    import cases
+    try:
+        return cases.case(name)
+    except cases.CaseUnavailable as exc:
+        pytest.skip(str(exc))
+
+
+def _rigid_cpd(c):
+    pycpd = pytest.importorskip("pycpd")
+    f1, f2 = frame_of(c.source.points), frame_of(c.target.points)
+    moved, _ = pycpd.RigidRegistration(X=f2.apply(c.target.points), Y=f1.apply(c.source.points),
+                                       max_iterations=150, tolerance=1e-5).register()
+    return c.score(c.project(f2.undo(moved)))
+
+
+@pytest.mark.parametrize("name", ["sunnybrook-hf-s3-paper", "cap-endo-paper", "cap-epi-ed-es"])
+def test_refined_is_at_least_as_precise_as_rigid_cpd_on_real_shapes(name):
+    """Sunnybrook contour 32 -> 28 (warped, turned 10 deg) and the CAP LV (120 -> 108, turned 20 deg,
+    near-symmetric; 700 -> 640 epicardium ED -> ES, turned 30 deg): every vertex matched, at least as
+    precise as rigid CPD after centring and scaling (measured: 1.00 / 0.95 / 1.00 against
+    1.00 / 0.93 / 1.00), and more precise than the paper's method alone."""
+    c = _case(name)
+    m = mm.match(c.source, c.target)
+    refined = c.score(m.positions)
+    assert refined["matched"] == 1.0 and np.all(m.target_index >= 0)
+    assert refined["precision"] >= _rigid_cpd(c)["precision"]
+    paper = mm.match(c.source, c.target, refine="none")
+    ok = paper.target_index >= 0
+    paper_positions = np.where(ok[:, None], c.target.points[np.maximum(paper.target_index, 0)], np.nan)
+    assert refined["correct"] > c.score(paper_positions)["correct"]
+
+
+def test_near_symmetric_ventricle_keeps_the_given_orientation():
+    """The CAP mean LV endocardium, ED -> ES in its own scanner frame (vertex i the same material
+    point; near-symmetric about its long axis, and twisted by the data itself): the given
+    orientation wins, the paper's method matches every vertex exactly, and the refinement keeps
+    most vertices within 1.5 spacings of their true partners (measured 0.76: the registration's
+    prior is stiffer than this contraction, a known loss against the exact modal matches)."""
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
+    pytest.importorskip("vtkmodules")
+    import cases
+    folder = cases.cap_dir()
+    if not (folder / "merged_ED_endo.vtp").is_file():
+        pytest.skip(f"no CAP data in {folder}")
+    S = shape_from_polydata(read_polydata(folder / "merged_ED_endo.vtp"))
+    T = shape_from_polydata(read_polydata(folder / "merged_ES_endo.vtp"))
+    assert len(matching.near_symmetric_axes(frame_of(S.points).apply(S.points))) >= 1
+    paper = mm.match(S, T, refine="none")
+    assert paper.info["orientation"]["start"] == 0
+    np.testing.assert_array_equal(paper.target_index, np.arange(S.n))
+    m = mm.match(S, T)
+    spacing = np.median(np.sort(np.linalg.norm(T.points[:, None] - T.points[None], axis=2), axis=1)[:, 1])
+    err = np.linalg.norm(m.positions - T.points, axis=1)
+    assert np.mean(err <= 1.5 * spacing) >= 0.7
+
+
+# ----------------------------------------------------------------------------- every vertex, invariances
+
+def test_every_vertex_matched_and_confidence_threshold():
+    pair = synthetic.contour_pair(seed=0)
+    m = mm.match(pair.source, pair.target)
+    assert np.all(m.target_index >= 0) and m.positions.shape == pair.source.points.shape
+    assert np.all((m.confidence >= 0) & (m.confidence <= 1)) and np.all(np.isfinite(m.positions))
+    cut = float(np.median(m.confidence))
+    strict = mm.match(pair.source, pair.target, min_confidence=cut)
+    np.testing.assert_array_equal(strict.target_index < 0, m.confidence < cut)
+    np.testing.assert_allclose(strict.positions, m.positions)
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_reduced_path_matches_every_vertex(element):
+    """Modes on sampled nodes (Sclaroff) or the sparse truss's lowest modes (bars): the
+    correspondence still covers every vertex, not only the nodes."""
+    pair = synthetic.surface_pair(700, 600, seed=2)
+    m = mm.match(pair.source, pair.target, element=element, scale="reduced", nodes=120)
+    assert np.all(m.target_index >= 0) and m.positions.shape == (700, 3)
+    assert np.count_nonzero(np.isin(np.arange(700), m.info.get("source_nodes", []))) < 700
+    ang = synthetic.correspondence_angles(pair, m.target_index)
+    assert np.median(ang) < 0.3
+
+
+def rotation2(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+
+
+@settings(max_examples=5, deadline=None)
+@given(angle=st.floats(-180, 180), shift=st.tuples(st.floats(-500, 500), st.floats(-500, 500)),
+       unit=st.sampled_from([1e-3, 1.0, 25.4]))
+def test_refined_matching_invariant_to_moving_both_shapes_and_to_the_unit(contour_pair, angle, shift, unit):
+    base = mm.match(contour_pair.source, contour_pair.target)
+
+    def move(points):
+        return points @ rotation2(angle).T * unit + np.array(shift) * unit
+
+    again = mm.match(Shape(move(contour_pair.source.points), contour_pair.source.lines),
+                     Shape(move(contour_pair.target.points), contour_pair.target.lines))
+    assert np.mean(again.target_index == base.target_index) >= 0.98
+    size = np.linalg.norm(np.ptp(contour_pair.target.points, axis=0)) * unit
+    assert np.median(np.linalg.norm(again.positions - move(base.positions), axis=1)) < 1e-6 * size

@@ -88,8 +88,10 @@ def test_length_options_are_in_the_input_unit(which, contour_pair, surface_pair)
     models = pipeline._build(pair.source, pair.target, make_options(sigma=sigma), None, {})
     assert models.sigma * models.frame1.scale == pytest.approx(sigma)
     assert models.sigma2 * models.frame2.scale == pytest.approx(sigma)
-    default = mm.morph(pair.source, pair.target, radius=radius)
-    assert not np.allclose(default.frames[-1], mm.morph(pair.source, pair.target, radius=4 * radius).frames[-1])
+    # radius is the paper's rule for unmatched nodes (refined, every vertex is matched).
+    default = mm.morph(pair.source, pair.target, radius=radius, refine="none")
+    assert not np.allclose(default.frames[-1], mm.morph(pair.source, pair.target, radius=4 * radius,
+                                                         refine="none").frames[-1])
 
 
 def test_modes_fraction_acts_on_the_reduced_bar_path(contour_pair):

@@ -78,7 +78,7 @@ def test_morph_writes_pvd_frames_and_report(files, tmp_path, contour_pair):
         assert last.GetPointData().GetArray(name) is not None
     assert report["parameters"]["damping"] == [0.7, 1.0]
     assert {"numpy", "scipy", "vtk", "modalmorph"} <= set(report["versions"])
-    assert set(report["timings_s"]) == {"model", "modes", "matching", "dynamics"}
+    assert set(report["timings_s"]) == {"model", "modes", "matching", "dynamics", "metrics"}
     np.testing.assert_allclose(polydata_points(read_polydata(tmp_path / sets[0].get("file")))[:, :2],
                                contour_pair.source.points)
 
@@ -120,3 +120,72 @@ def test_demo_writes_morph_and_pictures(tmp_path):
     from PIL import Image
     gif = Image.open(out / "morph.gif")
     assert gif.n_frames == json.loads((out / "morph.json").read_text())["frames"]["count"]
+    # The embedded cycle ED -> ES -> ED (CC0 Sunnybrook): one collection through both phases.
+    cycle = json.loads((out / "cycle.json").read_text())
+    assert cycle["keyframe_times"] == [0.0, 1.0, 2.0]
+    assert max(cycle["keyframe_mean_distance"]) <= 0.01
+    assert len(ET.parse(out / "cycle.pvd").getroot().findall("./Collection/DataSet")) == cycle["frames"]["count"]
+    assert Image.open(out / "cycle.gif").n_frames == cycle["frames"]["count"]
+
+
+def test_frames_carry_every_quality_measure(files, tmp_path):
+    out = tmp_path / "q.pvd"
+    assert main(["morph", *map(str, files), "-o", str(out), "--quiet"]) == 0
+    report = json.loads(out.with_suffix(".json").read_text())["frames"]
+    sets = ET.parse(out).getroot().findall("./Collection/DataSet")
+    for i in (0, len(sets) // 2, len(sets) - 1):
+        fd = read_polydata(tmp_path / sets[i].get("file")).GetFieldData()
+        for name, key in (("Excursion", "excursion"), ("Overshoot", "overshoot"),
+                          ("SelfIntersections", "self_intersections"),
+                          ("FlippedTriangles", "flipped_triangles")):
+            assert fd.GetArray(name).GetValue(0) == pytest.approx(report[key][i])
+        assert fd.GetArray("Folds").GetValue(0) == report["folds"]
+
+
+def test_fold_warnings_are_one_stderr_line(files, tmp_path, capsys, monkeypatch):
+    from modalmorph.dynamics.quality import warn_folds
+    from modalmorph.frontends import commands
+
+    def folding(*args, **kwargs):
+        warn_folds({"folds": 3, "self_intersections": np.array([0, 2, 5]),
+                    "flipped_triangles": np.zeros(3, dtype=int)})
+
+    monkeypatch.setattr(commands, "run_morph", folding)
+    assert main(["morph", *map(str, files), "-o", str(tmp_path / "w.pvd"), "--quiet"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if line]
+    assert err == ["modalmorph: warning: 3 frames fold in the morph (up to 5 self-intersections); "
+                   "see metrics['self_intersections'] and metrics['flipped_triangles']"]
+
+
+def test_sequence_writes_one_collection_through_the_keyframes(tmp_path):
+    from modalmorph import synthetic
+    from modalmorph.cells import closest_points
+    from modalmorph.io.vtkio import shape_from_polydata
+    a, b = synthetic.contour_pair(50, 40, seed=1), synthetic.contour_pair(50, 44, seed=3, angle_deg=5.0)
+    keys = [a.source, a.target, b.target]
+    paths = []
+    for i, k in enumerate(keys):
+        paths.append(tmp_path / f"k{i}.vtp")
+        write_polydata(polydata_from_shape(k), paths[-1])
+    out = tmp_path / "seq.pvd"
+    assert main(["sequence", *map(str, paths), "-o", str(out), "--periodic", "--frames-per-segment", "4",
+                 "--quiet"]) == 0
+    report = json.loads(out.with_suffix(".json").read_text())
+    sets = ET.parse(out).getroot().findall("./Collection/DataSet")
+    times = [float(s.get("timestep")) for s in sets]
+    assert len(sets) == report["frames"]["count"] == 13
+    assert report["keyframe_times"] == [0.0, 1.0, 2.0, 3.0]
+    assert len(report["segments"]) == 3
+    for i, t in enumerate(report["keyframe_times"]):
+        frame = read_polydata(tmp_path / sets[times.index(t)].get("file"))
+        assert frame.GetNumberOfPoints() == keys[0].n and frame.GetNumberOfLines() == 1
+        assert frame.GetFieldData().GetArray("Keyframe").GetValue(0) == i
+        key = keys[i % 3]
+        pts = polydata_points(frame)[:, :2]
+        diag = np.linalg.norm(np.ptp(key.points, axis=0))
+        assert closest_points(key, pts).distance.mean() <= 0.01 * diag
+    mid = read_polydata(tmp_path / sets[6].get("file")).GetFieldData()          # time 1.5
+    assert mid.GetArray("Segment").GetValue(0) == 1 and mid.GetArray("Keyframe").GetValue(0) == -1
+    end = read_polydata(tmp_path / sets[8].get("file")).GetFieldData()          # time 2: ends segment 1
+    assert end.GetArray("Segment").GetValue(0) == 1 and end.GetArray("Keyframe").GetValue(0) == 2
+    assert shape_from_polydata(read_polydata(tmp_path / sets[2].get("file"))).n == keys[0].n

@@ -25,7 +25,12 @@ from modalmorph.io.vtkio import polydata_from_shape, polydata_points, shape_from
 
 XML = Path(__file__).resolve().parents[1] / "xml" / "ModalMorph.xml"
 PROXY_CLASSES = {"ModalMatchFilter": filters.ModalMatchFilter,
-                 "LagrangeMorphFilter": filters.LagrangeMorphFilter}
+                 "LagrangeMorphFilter": filters.LagrangeMorphFilter,
+                 "ModalSequenceFilter": filters.ModalSequenceFilter}
+#: Input properties (name, port) of each proxy.
+PROXY_INPUTS = {"ModalMatchFilter": [("Source", "0"), ("Target", "1")],
+                "LagrangeMorphFilter": [("Source", "0"), ("Target", "1")],
+                "ModalSequenceFilter": [("Input", "0")]}
 GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
                    "scale", "nodes"),
           "Matching": ("match_modes", "assignment", "max_affinity", "refine", "min_confidence"),
@@ -77,7 +82,7 @@ def test_xml_proxies_point_at_the_python_algorithms():
 @pytest.mark.parametrize("name", sorted(PROXY_CLASSES))
 def test_xml_inputs_are_source_and_target_polydata(name):
     inputs = [e for e in _proxies()[name] if e.tag == "InputProperty"]
-    assert [(e.get("name"), e.get("port_index")) for e in inputs] == [("Source", "0"), ("Target", "1")]
+    assert [(e.get("name"), e.get("port_index")) for e in inputs] == PROXY_INPUTS[name]
     for e in inputs:
         assert e.get("command") == "SetInputConnection"
         assert [d.get("value") for d in e.iter("DataType")] == ["vtkPolyData"]
@@ -104,8 +109,9 @@ def test_xml_properties_match_the_engine_options_and_defaults(name):
         assert prop.to_option(_xml_default(element, prop)) == getattr(DEFAULTS, prop.option)
 
 
-def test_xml_morph_filter_has_every_option():
-    props = _option_properties(_proxies()["LagrangeMorphFilter"])
+@pytest.mark.parametrize("name", ["LagrangeMorphFilter", "ModalSequenceFilter"])
+def test_xml_morph_filter_has_every_option(name):
+    props = _option_properties(_proxies()[name])
     assert {p.option for p in filters.PROPERTIES if p.name in props} == set(OPTION_NAMES)
 
 
@@ -117,8 +123,9 @@ def test_xml_enumerations_are_the_engine_choices(name, option, choices):
     assert tuple(s.get("value") for s in element.iter("String")) == choices
 
 
-def test_xml_dimension_enumeration():
-    element = _option_properties(_proxies()["LagrangeMorphFilter"])["Dimension"]
+@pytest.mark.parametrize("name", ["LagrangeMorphFilter", "ModalSequenceFilter"])
+def test_xml_dimension_enumeration(name):
+    element = _option_properties(_proxies()[name])["Dimension"]
     assert {int(e.get("value")): e.get("text") for e in element.iter("Entry")} == {0: "Auto", 2: "2D", 3: "3D"}
 
 
@@ -147,8 +154,9 @@ def test_xml_property_groups(name):
     assert groups == {k: v for k, v in expected.items() if v}
 
 
-def test_xml_morph_filter_publishes_timestep_values():
-    proxy = _proxies()["LagrangeMorphFilter"]
+@pytest.mark.parametrize("name", ["LagrangeMorphFilter", "ModalSequenceFilter"])
+def test_xml_morph_filter_publishes_timestep_values(name):
+    proxy = _proxies()[name]
     steps = [e for e in proxy if e.get("name") == "TimestepValues"]
     assert len(steps) == 1 and steps[0].get("information_only") == "1"
     assert steps[0].find("TimeStepsInformationHelper") is not None
@@ -224,9 +232,13 @@ def test_morph_frames_are_the_engine_shapes(contours):
         np.testing.assert_allclose(_array(frame, "Displacement"), polydata_points(frame) - source_pts)
         np.testing.assert_allclose(_array(frame, "DistanceToGoal"),
                                    np.linalg.norm(expected.frames[i] - expected.targets, axis=1))
-        target = polydata_points(contours[1])[:, :2]
-        nearest = np.min(np.linalg.norm(expected.frames[i][:, None] - target[None], axis=2), axis=1)
-        np.testing.assert_allclose(_array(frame, "DistanceToTarget"), nearest, rtol=1e-12)
+        # To the target's polyline (vertex to cell), by brute force over its segments.
+        shape = shape_from_polydata(contours[1])
+        a, b = shape.points[shape.edges()[:, 0]], shape.points[shape.edges()[:, 1]]
+        x = expected.frames[i][:, None]
+        s = np.clip(np.sum((x - a) * (b - a), axis=2) / np.sum((b - a) ** 2, axis=1), 0, 1)
+        nearest = np.min(np.linalg.norm(x - a - s[..., None] * (b - a), axis=2), axis=1)
+        np.testing.assert_allclose(_array(frame, "DistanceToTarget"), nearest, rtol=1e-9, atol=1e-12)
         assert _field(frame, "TimeValue") == expected.times[i]
         assert frame.GetInformation().Get(vtkDataObject.DATA_TIME_STEP()) == expected.times[i]
         for key, name in (("mean_distance", "MeanDistance"), ("hausdorff", "Hausdorff"),

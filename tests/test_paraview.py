@@ -19,7 +19,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PVPYTHON, PVBATCH = Path("/usr/bin/pvpython"), Path("/usr/bin/pvbatch")
-CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input")
+CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "sequence")
 REQUIRED = os.environ.get("MODALMORPH_REQUIRE_PARAVIEW") == "1"
 TIMEOUT = 120
 
@@ -163,6 +163,14 @@ def test_screenshot_of_source_target_lines_and_morph(plugin_so, xvfb, tmp_path):
     assert proc.returncode == 0, proc.stderr[-4000:]
     assert json.loads(proc.stdout.strip().splitlines()[-1])["render"] is None
     _assert_not_blank(tmp_path / "render.png")
+
+
+def test_screenshot_of_a_mid_cycle_sequence_frame(plugin_so, xvfb, tmp_path):
+    proc = _run([PVBATCH, REPO / "tests" / "paraview" / "pv_checks.py", "--plugin", plugin_so,
+                 "--work", tmp_path, "--checks", "sequence_render"], _env("so", xvfb), tmp_path)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    assert json.loads(proc.stdout.strip().splitlines()[-1])["sequence_render"] is None
+    _assert_not_blank(tmp_path / "sequence.png")
 
 
 @pytest.mark.parametrize("route", ["so", "xml"])

@@ -608,5 +608,337 @@
       </Hints>
     </SourceProxy>
 
+    <SourceProxy name="ModalSequenceFilter" label="Modal Sequence Filter"
+                 class="modalmorph.frontends.filters.ModalSequenceFilter" si_class="vtkSIPythonSourceProxy">
+      <Documentation short_help="Morph through the time steps of a temporal input (keyframes)."
+                     long_help="One morph through keyframe shapes, e.g. the phases of a cardiac cycle.">
+        The input is a temporal polydata source with one shape per time step (a .pvd collection
+        or a file series of segmented surfaces or contours, one per phase). Keyframe i is the
+        input's i-th time step; segment i morphs the first keyframe's mesh, where segment i - 1
+        left it, to keyframe i + 1 with the same engine as the Lagrange Morph Filter, so every
+        vertex is tracked through the whole cycle. The output is temporal: keyframe i at time i,
+        each segment's frames in between. Periodic adds the return to the first keyframe. Point
+        and field data as the Lagrange Morph Filter's (measured against the keyframe each frame
+        moves to), plus field data Segment and Keyframe (-1 between keyframes). The solve is
+        cached: moving the time slider does not re-solve.
+      </Documentation>
+
+      <InputProperty name="Input" port_index="0" command="SetInputConnection">
+        <ProxyGroupDomain name="groups">
+          <Group name="sources"/>
+          <Group name="filters"/>
+        </ProxyGroupDomain>
+        <DataTypeDomain name="input_type">
+          <DataType value="vtkPolyData"/>
+        </DataTypeDomain>
+        <Documentation>
+          A temporal source of 2D contours or 3D surfaces, one shape per time step (at least
+          2), in one length unit; the output keeps the first step's cells.
+        </Documentation>
+      </InputProperty>
+
+      <IntVectorProperty name="Periodic" command="SetPeriodic" number_of_elements="1"
+                         default_values="0">
+        <BooleanDomain name="bool"/>
+        <Documentation>
+          Return from the last keyframe to the first (a closed cycle, e.g. ED to ES to ED).
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="FramesPerSegment" command="SetFramesPerSegment"
+                         number_of_elements="1" default_values="0">
+        <IntRangeDomain name="range" min="0" max="10000"/>
+        <Documentation>
+          Frames each segment adds after its start, so keyframe i is frame i times this; 0 uses
+          Frames less one.
+        </Documentation>
+      </IntVectorProperty>
+
+      <StringVectorProperty name="Element" command="SetElement" number_of_elements="1"
+                            default_values="sclaroff">
+        <StringListDomain name="list">
+          <String value="sclaroff"/>
+          <String value="axial"/>
+        </StringListDomain>
+        <Documentation>
+          Finite element: sclaroff (Sclaroff's isoparametric Gaussian element, one element over
+          the whole shape) or axial (grouped linear bar elements along the edges).
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="Sigma" command="SetSigma" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Gaussian width of the Sclaroff element, in the input's length unit; 0 = automatic
+          (Sigma Factor times the mean nearest-neighbour spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="SigmaFactor" command="SetSigmaFactor" number_of_elements="1"
+                            default_values="3.0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0.01" max="20"/>
+        <Documentation>
+          Automatic sigma over the mean nearest-neighbour spacing, dimensionless, in (0, 20].
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Material" command="SetMaterial" number_of_elements="1"
+                            default_values="polyethylene">
+        <StringListDomain name="list">
+          <String value="polyethylene"/>
+          <String value="soft-tissue"/>
+          <String value="myocardium"/>
+          <String value="rubber"/>
+        </StringListDomain>
+        <Documentation>
+          Material preset: polyethylene (the paper's virtual material, E 0.2 GPa, nu 0.42),
+          soft-tissue (E 10 kPa, nu 0.45), myocardium (E 50 kPa, nu 0.49) or rubber (E 2 MPa,
+          nu 0.48). Youngs Modulus, Poissons Ratio and Density override it.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="YoungsModulus" command="SetYoungsModulus" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Young's modulus E, in Pa; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="PoissonsRatio" command="SetPoissonsRatio" number_of_elements="1"
+                            default_values="-1" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-1" max="0.499"/>
+        <Documentation>
+          Poisson's ratio nu, dimensionless, in (-1, 0.5); -1 = from the material preset (0 is a
+          valid ratio, so it cannot stand for "preset"). Use 0.49 for a nearly incompressible
+          tissue.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Density" command="SetDensity" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Density rho, in kg/m^3; 0 = from the material preset.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <StringVectorProperty name="Mass" command="SetMass" number_of_elements="1"
+                            default_values="consistent" panel_visibility="advanced">
+        <StringListDomain name="list">
+          <String value="lumped"/>
+          <String value="consistent"/>
+        </StringListDomain>
+        <Documentation>
+          Mass matrix of the axial elements: lumped or consistent (the Sclaroff element's mass
+          is always consistent).
+        </Documentation>
+      </StringVectorProperty>
+
+      <StringVectorProperty name="Scale" command="SetScale" number_of_elements="1"
+                            default_values="auto">
+        <StringListDomain name="list">
+          <String value="auto"/>
+          <String value="dense"/>
+          <String value="reduced"/>
+        </StringListDomain>
+        <Documentation>
+          dense: the method as published, one dense eigensolve over every node; reduced: the
+          Sclaroff element on Nodes sampled nodes, every vertex carried by its interpolation, or
+          the lowest bar modes by a sparse solver; auto: dense while its time and memory estimate
+          fits, reduced beyond.
+        </Documentation>
+      </StringVectorProperty>
+
+      <IntVectorProperty name="Nodes" command="SetNodes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="3000"/>
+        <Documentation>
+          Model nodes per shape on the reduced Sclaroff path (farthest-point samples); 0 =
+          automatic (800 in 3D, 400 in 2D).
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="Dimension" command="SetDimension" number_of_elements="1"
+                         default_values="0" panel_visibility="advanced">
+        <EnumerationDomain name="enum">
+          <Entry value="0" text="Auto"/>
+          <Entry value="2" text="2D"/>
+          <Entry value="3" text="3D"/>
+        </EnumerationDomain>
+        <Documentation>
+          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
+          shapes onto their x, y plane; 3D treats them as surfaces.
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="MatchModes" command="SetMatchModes" number_of_elements="1"
+                         default_values="0">
+        <IntRangeDomain name="range" min="0" max="200"/>
+        <Documentation>
+          Number of low-order non-rigid modes compared in matching; 0 = automatic (chosen from
+          the node counts).
+        </Documentation>
+      </IntVectorProperty>
+
+      <StringVectorProperty name="Assignment" command="SetAssignment" number_of_elements="1"
+                            default_values="global">
+        <StringListDomain name="list">
+          <String value="global"/>
+          <String value="mutual"/>
+        </StringListDomain>
+        <Documentation>
+          global: one-to-one assignment minimising the total affinity (Hungarian); mutual: the
+          paper's rule, a pair matches when each node is the other's best candidate.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="MaxAffinity" command="SetMaxAffinity" number_of_elements="1"
+                            default_values="4.0">
+        <DoubleRangeDomain name="range" min="0.01" max="1000000"/>
+        <Documentation>
+          Matches whose affinity exceeds this multiple of the median matched affinity are
+          rejected, dimensionless.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Radius" command="SetRadius" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Neighbourhood radius for the targets of unmatched nodes, in the input's length unit;
+          0 = automatic (twice the target's mean node spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="ModesFraction" command="SetModesFraction" number_of_elements="1"
+                            default_values="0.75">
+        <DoubleRangeDomain name="range" min="0.01" max="1"/>
+        <Documentation>
+          Fraction of the model's modes kept in mode superposition, in (0, 1]; fewer modes give
+          a smoother morph that ends farther from the target.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="Damping" command="SetDamping" number_of_elements="2"
+                            default_values="0.7 1.0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0 0" max="10 10"/>
+        <Documentation>
+          Critical-damping ratios at the low and the high end of the retained modes
+          (dimensionless, 1 is critical damping), in [0, 10].
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="LoadStiffness" command="SetLoadStiffness" number_of_elements="1"
+                            default_values="2.0">
+        <DoubleRangeDomain name="range" min="0.001" max="1000000"/>
+        <Documentation>
+          Stiffness k of the springs pulling the nodes to their targets, in units of the
+          fundamental elastic eigenvalue (dimensionless).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="InitialDisplacement" command="SetInitialDisplacement"
+                            number_of_elements="1" default_values="0.0"
+                            panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-100" max="100"/>
+        <Documentation>
+          Initial modal displacement cx, as a fraction of the expected one (paper eq. 3); 0
+          starts at the source shape.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="InitialVelocity" command="SetInitialVelocity"
+                            number_of_elements="1" default_values="0.0"
+                            panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="-100" max="100"/>
+        <Documentation>
+          Initial modal velocity cv, as a multiple of the initial displacement per time unit
+          (paper eq. 4).
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="TimeStep" command="SetTimeStep" number_of_elements="1"
+                            default_values="1.0">
+        <DoubleRangeDomain name="range" min="0.001" max="10000"/>
+        <Documentation>
+          Time step dt of the stop test, in units of 1/omega_1 (omega_1: the fundamental elastic
+          angular frequency): the settling time is found on the grid 0, dt, 2 dt, ...; the
+          output's time steps are set by Frames.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <IntVectorProperty name="Steps" command="SetSteps" number_of_elements="1"
+                         default_values="100">
+        <IntRangeDomain name="range" min="1" max="100000"/>
+        <Documentation>
+          Largest number of time steps of the stop test: the morph spans at most Steps x
+          TimeStep (less when it settles first, see Tolerance).
+        </Documentation>
+      </IntVectorProperty>
+
+      <IntVectorProperty name="Frames" command="SetFrames" number_of_elements="1"
+                         default_values="30">
+        <IntRangeDomain name="range" min="2" max="10000"/>
+        <Documentation>
+          Number of output time steps, evenly spaced from the source (time 0) to the settled
+          shape; each is the exact solution at its time, whatever TimeStep is.
+        </Documentation>
+      </IntVectorProperty>
+
+      <DoubleVectorProperty name="Tolerance" command="SetTolerance" number_of_elements="1"
+                            default_values="0.001">
+        <DoubleRangeDomain name="range" min="0" max="0.999"/>
+        <Documentation>
+          The morph has settled once every vertex is proven to stay within Tolerance times the
+          target's bounding-box diagonal of the final shape (position and velocity of every
+          mode); 0 runs all the steps.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <DoubleVectorProperty name="TimestepValues" repeatable="1" information_only="1">
+        <TimeStepsInformationHelper/>
+        <Documentation>
+          The sequence's frame times (read only); keyframe i is at time i.
+        </Documentation>
+      </DoubleVectorProperty>
+
+      <PropertyGroup label="Model">
+        <Property name="Element"/>
+        <Property name="Sigma"/>
+        <Property name="SigmaFactor"/>
+        <Property name="Material"/>
+        <Property name="YoungsModulus"/>
+        <Property name="PoissonsRatio"/>
+        <Property name="Density"/>
+        <Property name="Mass"/>
+        <Property name="Dimension"/>
+        <Property name="Scale"/>
+        <Property name="Nodes"/>
+      </PropertyGroup>
+      <PropertyGroup label="Matching">
+        <Property name="MatchModes"/>
+        <Property name="Assignment"/>
+        <Property name="MaxAffinity"/>
+      </PropertyGroup>
+      <PropertyGroup label="Dynamics">
+        <Property name="Radius"/>
+        <Property name="ModesFraction"/>
+        <Property name="Damping"/>
+        <Property name="LoadStiffness"/>
+        <Property name="InitialDisplacement"/>
+        <Property name="InitialVelocity"/>
+        <Property name="TimeStep"/>
+        <Property name="Steps"/>
+        <Property name="Frames"/>
+        <Property name="Tolerance"/>
+      </PropertyGroup>
+
+      <Hints>
+        <ShowInMenu category="ModalMorph"/>
+      </Hints>
+    </SourceProxy>
+
   </ProxyGroup>
 </ServerManagerConfiguration>

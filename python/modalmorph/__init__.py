@@ -5,16 +5,18 @@ modal matching, and transitional shapes by Lagrange's equation solved by mode su
 The core is numpy/scipy only; :mod:`modalmorph.io.vtkio` and :mod:`modalmorph.frontends.filters` use VTK,
 as does :func:`surface_from_labels` (label images in, :mod:`modalmorph.io.labels`), loaded on first use.
 """
-from .errors import ModalMorphError
+from .errors import ModalMorphError, ModalMorphWarning
 from .materials import MATERIALS, Material
 from .options import DEFAULTS, Options
 from .pipeline import match, morph
 from .results import Match, Morph
+from .sequence import Sequence, sequence
 from .shape import Shape, merge_duplicates
 
 __version__ = "0.1.0"
-__all__ = ["match", "morph", "Match", "Morph", "Shape", "Options", "DEFAULTS", "Material",
-           "MATERIALS", "ModalMorphError", "merge_duplicates", "surface_from_labels", "__version__"]
+__all__ = ["match", "morph", "sequence", "Match", "Morph", "Sequence", "Shape", "Options", "DEFAULTS",
+           "Material", "MATERIALS", "ModalMorphError", "ModalMorphWarning", "merge_duplicates",
+           "surface_from_labels", "__version__"]
 
 
 def __getattr__(name: str):

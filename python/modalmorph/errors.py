@@ -6,3 +6,7 @@ class ModalMorphError(ValueError):
 
     Subclasses :class:`ValueError`, so callers that already catch ``ValueError`` keep working.
     """
+
+
+class ModalMorphWarning(UserWarning):
+    """A result was produced but is suspect (e.g. frames that fold); the message says how."""

@@ -16,9 +16,10 @@ from .fem.axial import bar_edges, bar_matrices
 from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, Transition, solve
+from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
-from .geometry import (Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing, point_tree,
-                       symmetric_distances)
+from .geometry import (Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing,
+                       point_tree)
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
 from .options import Options, make_options
@@ -291,14 +292,17 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
     timings["dynamics"] = time.perf_counter() - t0
     _tick(progress, 0.95, "metrics")
-    metrics = frame_metrics(frames, T.points, _strain_energy(models, modes, r, sol, opts))
+    t0 = time.perf_counter()
+    metrics = frame_metrics(frames, S, T, _strain_energy(models, modes, r, sol, opts))
     metrics.update(matched=result.n_matched, converged=sol.settling.converged)
+    timings["metrics"] = time.perf_counter() - t0
     params = opts.to_dict()
     params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
                   nodes_used=models.plan.nodes, sigma=result.info["sigma"],
                   target_sigma=result.info["target_sigma"],
                   settling_time=sol.settling.time, time_unit="1/omega_1 (fundamental elastic mode)",
                   **sol.info)
+    warn_folds(metrics)
     _tick(progress, 1.0, "done")
     return Morph(frames=frames, times=sol.times, match=result, targets=f1.undo(sol.goals),
                  metrics=metrics, params=params, timings=timings)
@@ -381,12 +385,3 @@ def _strain_energy(models: _Models, modes: Modes, r: int, sol: Transition, opts:
     lam_e = sol.info["residual_lambda"] * modes.values[modes.elastic[0]]
     return modal_energy(modes.values[:r], sol.modal, young) + 0.5 * sol.residual ** 2 * lam_e * mass / young
 
-
-def frame_metrics(frames: np.ndarray, target: np.ndarray, strain_energy: np.ndarray) -> dict:
-    """Per-frame symmetric mean and Hausdorff distances to the target over its bounding-box
-    diagonal, and the strain energy (over E L^dim, see :mod:`modalmorph.dynamics.energy`)."""
-    diag = bbox_diagonal(target)
-    tree = point_tree(target)
-    dist = np.array([symmetric_distances(f, target, tree) for f in frames])
-    return dict(mean_distance=dist[:, 0] / diag, hausdorff=dist[:, 1] / diag,
-                strain_energy=strain_energy)

@@ -195,7 +195,9 @@ class ModalMorphWidget(ScriptedLoadableModuleWidget):
         self.setStatus(f"{len(morph.times)} frames in '{nodes.sequence.GetName()}'; "
                        f"{morph.match.n_matched} of {len(morph.match.target_index)} source nodes "
                        f"matched; final mean distance {morph.metrics['mean_distance'][-1]:.3g} "
-                       "of the target's size.")
+                       "of the target's size."
+                       + (f" Warning: {morph.metrics['folds']} frames fold (self-intersections or "
+                          "flipped triangles)." if morph.metrics.get("folds") else ""))
 
 
 class ModalMorphLogic(ScriptedLoadableModuleLogic):
@@ -211,6 +213,13 @@ class ModalMorphLogic(ScriptedLoadableModuleLogic):
     def run(self, source_node, target_node, options=None, progress=None):
         """See :meth:`ModalMorphLib.logic.MorphLogic.run`."""
         return self._logic.run(source_node, target_node, options, progress)
+
+    def runSequence(self, keyframes_node, options=None, periodic=False, frames_per_segment=None,
+                    progress=None):
+        """See :meth:`ModalMorphLib.logic.SequenceLogic.run` (a sequence of models in)."""
+        from ModalMorphLib.logic import SequenceLogic
+
+        return SequenceLogic().run(keyframes_node, options, periodic, frames_per_segment, progress)
 
 
 class ModalMorphTest(ScriptedLoadableModuleTest):

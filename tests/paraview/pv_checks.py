@@ -20,7 +20,8 @@ from paraview import servermanager
 import paraview.simple as simple
 from paraview.simple import GetAnimationScene, GetTimeKeeper, LoadPlugin, XMLPolyDataReader
 
-CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "render")
+CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "sequence",
+          "render", "sequence_render")
 
 
 def shapes(work: Path) -> dict:
@@ -195,11 +196,71 @@ def check_render(s: Session) -> None:
     simple.Delete(view)  # before exit: a view left to the interpreter's teardown raises an X error
 
 
+def _phases(work: Path):
+    """Three contour phases written as a .pvd collection (times 0, 1, 2); the shapes and path."""
+    from modalmorph.synthetic import contour_pair
+    from modalmorph.io.vtkio import polydata_from_shape, write_pvd
+    a, b = contour_pair(40, 36, seed=1), contour_pair(40, 30, seed=4, angle_deg=5.0)
+    shapes = [a.source, a.target, b.target]
+    path = work / "phases.pvd"
+    write_pvd(path, [polydata_from_shape(x) for x in shapes], [0.0, 1.0, 2.0])
+    return shapes, path
+
+
+def _sequence_filter(s: Session):
+    """The ModalSequenceFilter on the phases' .pvd (periodic, 4 frames per segment), and the
+    engine's sequence of the same shapes."""
+    if not hasattr(s, "sequence"):
+        import warnings
+        import modalmorph
+        shapes, path = _phases(s.paths["source"].parent)
+        s.phases = simple.PVDReader(FileName=str(path))
+        s.sequence = globals()["ModalSequenceFilter"](Input=s.phases, Periodic=1, FramesPerSegment=4)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            s.expected_sequence = modalmorph.sequence(shapes, periodic=True, frames_per_segment=4)
+    return s.sequence, s.expected_sequence
+
+
+def check_sequence(s: Session) -> None:
+    """A .pvd of phases in: the sequence's time steps reach the TimeKeeper; frames and keyframes
+    are the engine's."""
+    seq, e = _sequence_filter(s)
+    seq.UpdatePipelineInformation()
+    np.testing.assert_allclose(seq.TimestepValues, e.times)
+    keeper = set(np.round(GetTimeKeeper().TimestepValues, 12))
+    assert set(np.round(e.times, 12)) <= keeper, (sorted(keeper), e.times)
+    for i in (0, 6, 8, len(e.times) - 1):
+        seq.UpdatePipeline(float(e.times[i]))
+        frame = servermanager.Fetch(seq)
+        np.testing.assert_allclose(_points(frame)[:, :2], e.frames[i], atol=1e-9)
+        keyframe = _field(frame, "Keyframe")
+        assert keyframe == (list(e.keyframe_times).index(e.times[i]) if e.times[i] in e.keyframe_times
+                            else -1), (i, keyframe)
+
+
+def check_sequence_render(s: Session) -> None:
+    """A mid-cycle frame of the sequence with the phases in one screenshot (needs a display)."""
+    seq, e = _sequence_filter(s)
+    view = simple.CreateRenderView(ViewSize=[640, 480])
+    view.OrientationAxesVisibility = 0
+    view.ViewTime = float(e.times[len(e.times) // 2])
+    for proxy, color, width in ((s.phases, [0.2, 0.4, 1.0], 2), (seq, [0.1, 0.8, 0.2], 4)):
+        display = simple.Show(proxy, view)
+        display.AmbientColor = display.DiffuseColor = color
+        display.LineWidth = width
+        display.ColorArrayName = ["POINTS", ""]
+    view.ResetCamera()
+    simple.Render(view)
+    simple.SaveScreenshot(str(s.paths["source"].parent / "sequence.png"), view, ImageResolution=[640, 480])
+    simple.Delete(view)
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plugin", required=True)
     parser.add_argument("--work", required=True, type=Path)
-    parser.add_argument("--checks", default=",".join(c for c in CHECKS if c != "render"))
+    parser.add_argument("--checks", default=",".join(c for c in CHECKS if not c.endswith("render")))
     args = parser.parse_args()
     LoadPlugin(args.plugin, ns=globals())
     import modalmorph

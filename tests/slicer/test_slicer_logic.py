@@ -349,4 +349,47 @@ def test_any_bad_options_are_one_error_and_leave_the_scene_unchanged(mrml, conto
     before = mrml.node_ids()
     with pytest.raises(modalmorph.ModalMorphError):
         logic.MorphLogic().run(source, target, options)
+
+
+# ----------------------------------------------------------------------------- keyframe sequences
+
+
+def _keyframes_node(mrml, shapes, name="LV phases"):
+    node = mrml.scene.AddNewNodeByClass("vtkMRMLSequenceNode", name)
+    item = mrml.scene.CreateNodeByClass("vtkMRMLModelNode")
+    for i, shape in enumerate(shapes):
+        item.SetName(f"phase {i}")
+        item.SetAndObservePolyData(polydata_from_shape(shape))
+        node.SetDataNodeAtValue(item, str(i))
+    return node
+
+
+def test_a_sequence_of_models_becomes_a_morph_sequence(mrml, contours):
+    import json
+    from modalmorph.cells import closest_points
+    keys = [contours.source, contours.target]
+    node = _keyframes_node(mrml, keys)
+    out = logic.SequenceLogic().run(node, {}, periodic=True, frames_per_segment=5)
+    expected = modalmorph.sequence(keys, periodic=True, frames_per_segment=5)
+    seq = out.sequence
+    assert seq.GetNumberOfDataNodes() == len(expected.times) == 11
+    assert json.loads(seq.GetAttribute(logic.KEYFRAME_TIMES_ATTRIBUTE)) == [0.0, 1.0, 2.0]
+    for i, t in enumerate(expected.times):
+        assert float(seq.GetNthIndexValue(i)) == pytest.approx(t)
+        points = polydata_points(seq.GetNthDataNode(i).GetPolyData())[:, :2]
+        np.testing.assert_allclose(points, expected.frames[i], atol=1e-9)
+    for k, t in enumerate(expected.keyframe_times):            # through every keyframe
+        i = int(np.flatnonzero(expected.times == t)[0])
+        key = keys[k % 2]
+        points = polydata_points(seq.GetNthDataNode(i).GetPolyData())[:, :2]
+        diag = np.linalg.norm(np.ptp(key.points, axis=0))
+        assert closest_points(key, points).distance.mean() <= 0.01 * diag
+    assert out.browser.GetMasterSequenceNode().GetID() == seq.GetID()
+
+
+def test_a_sequence_of_one_model_is_refused_and_the_scene_kept(mrml, contours):
+    node = _keyframes_node(mrml, [contours.source], name="one phase")
+    before = mrml.node_ids()
+    with pytest.raises(modalmorph.ModalMorphError, match="at least 2 model nodes"):
+        logic.SequenceLogic().run(node, CONTOUR_OPTIONS)
     assert mrml.node_ids() == before

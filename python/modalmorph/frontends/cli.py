@@ -11,10 +11,11 @@ import signal
 import sys
 import threading
 import typing
+import warnings
 from dataclasses import fields
 from pathlib import Path
 
-from ..errors import ModalMorphError
+from ..errors import ModalMorphError, ModalMorphWarning
 from ..options import CHOICES, DEFAULTS, Options, option_help
 from .cohort import add_batch_parser
 from .labelargs import add_label_options, label_kwargs
@@ -122,6 +123,17 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--quiet", action="store_true", help="no progress bar")
         add_label_options(p)
         add_engine_options(p)
+    q = sub.add_parser("sequence", help="one morph through keyframes K0 K1 ... Kn on K0's mesh",
+                       description="One morph through keyframes K0 K1 ... Kn (e.g. cardiac phases), "
+                       "on K0's mesh throughout; keyframe i is at time i (OUT.json: keyframe_times).")
+    q.add_argument("keyframes", type=Path, nargs="+", help="keyframe shapes (.vtp .vtk .stl .ply .obj "
+                   ".csv .txt), at least 2")
+    q.add_argument("-o", "--output", type=Path, required=True, help="output collection (.pvd)")
+    q.add_argument("--periodic", action="store_true", help="return from the last keyframe to K0")
+    q.add_argument("--frames-per-segment", type=int, default=None, metavar="N",
+                   help="frames each segment adds (keyframe i is frame i N) [default: frames - 1]")
+    q.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_engine_options(q)
     d = sub.add_parser("demo", help="morph the embedded Sunnybrook LV contours and draw pictures")
     d.add_argument("-o", "--output", type=Path, default=Path("modalmorph-demo"),
                    help="output folder [default: modalmorph-demo]")
@@ -132,7 +144,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command; returns the exit code."""
+    """Run the command; returns the exit code.  ModalMorph warnings (e.g. frames that fold) are
+    printed as one line on stderr each."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", ModalMorphWarning)
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            if issubclass(category, ModalMorphWarning):
+                sys.stderr.write(f"modalmorph: warning: {message}\n")
+            else:
+                shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return _run(argv)
+
+
+def _run(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
     except SystemExit as exc:  # -h (0) or a usage error (2), already printed
@@ -150,6 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         elif args.command == "morph":
             commands.run_morph(args.source, args.target, args.output, engine_kwargs(args), progress,
                                label_kwargs(args))
+        elif args.command == "sequence":
+            commands.run_sequence(args.keyframes, args.output, engine_kwargs(args), progress,
+                                  args.periodic, args.frames_per_segment)
         elif args.command == "batch":
             from .cohort import run_batch_command
             return run_batch_command(args, progress)

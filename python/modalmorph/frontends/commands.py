@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ModalMorphError
-from ..geometry import point_tree
+from ..cells import CellLocator
 from ..pipeline import match, morph
 from ..io.publish import OutputSet
 from ..io.report import json_text, morph_report
@@ -15,6 +15,7 @@ from ..io.vtkio import (FRAME_FILES, add_field_value, add_point_array, morph_fra
                         polydata_like, pvd_outputs, read_polydata, shape_from_polydata, stage_pvd, write_text,
                         write_vtk_file)
 from ..options import make_options
+from ..shape import Shape
 
 #: The embedded demo pair (Sunnybrook SC-HF-I-07, slice 3, CC0): end-diastole to end-systole.
 DEMO_CASE = ("SC-HF-I-07", 3)
@@ -68,10 +69,10 @@ def run_match(source: Path, target: Path, output: Path, options: dict, progress,
         out.commit()
 
 
-def morph_frames(src_pd, result, target_points: np.ndarray) -> list:
+def morph_frames(src_pd, result, target: Shape) -> list:
     """One polydata per frame (:func:`modalmorph.io.vtkio.morph_frame` at each frame time)."""
-    tree = point_tree(target_points)
-    return [morph_frame(src_pd, result, t, target_points, tree) for t in result.times]
+    locator = CellLocator(target)
+    return [morph_frame(src_pd, result, t, target, locator) for t in result.times]
 
 
 def run_morph(source: Path, target: Path, output: Path, options: dict, progress,
@@ -96,7 +97,7 @@ def _stage_morph(out: OutputSet, source: Path, target: Path, output: Path, optio
     open set ``out``; returns the morph and both shapes."""
     src_pd, _, S, T, infos = _read_pair(source, target, options.get("dim"), labels)
     result = morph(S, T, progress=progress, **options)
-    stage_pvd(out, output, morph_frames(src_pd, result, T.points), result.times)
+    stage_pvd(out, output, morph_frames(src_pd, result, T), result.times)
     report = morph_report(result, str(source), str(target), S.n, T.n)
     for name, info in zip(("source_labels", "target_labels"), infos):
         if info is not None:
@@ -106,9 +107,42 @@ def _stage_morph(out: OutputSet, source: Path, target: Path, output: Path, optio
     return result, S, T
 
 
+def run_sequence(keyframes: list, output: Path, options: dict, progress, periodic: bool = False,
+                 frames_per_segment: int | None = None):
+    """``modalmorph sequence``: OUT.pvd through every keyframe on the first one's mesh, and
+    OUT.json with ``keyframe_times`` and the per-frame and per-segment reports (one output set:
+    checked before the work, switched in together)."""
+    if output.suffix.lower() != ".pvd":
+        raise ModalMorphError(f"{output}: write the sequence as a .pvd collection")
+    make_options(**options)
+    with pvd_outputs(output, inputs=tuple(keyframes), extra=(output.with_suffix(".json"),)) as out:
+        found = _stage_sequence(out, keyframes, output, options, progress, periodic, frames_per_segment)
+        out.commit()
+    return found
+
+
+def _stage_sequence(out: OutputSet, keyframes: list, output: Path, options: dict, progress,
+                    periodic: bool, frames_per_segment: int | None):
+    """Morph through ``keyframes`` and write the collection ``output`` and its report into the
+    open set ``out``; returns the sequence and the keyframe shapes."""
+    from ..io.report import sequence_report
+    from ..io.vtkio import sequence_frame
+    from ..sequence import sequence
+    pds = [read_polydata(path) for path in keyframes]
+    shapes = [shape_from_polydata(pd, options.get("dim"), f"keyframe {i} ({path})")
+              for i, (pd, path) in enumerate(zip(pds, keyframes))]
+    seq = sequence(shapes, periodic=periodic, frames_per_segment=frames_per_segment,
+                   progress=progress, **options)
+    locators: dict = {}
+    stage_pvd(out, output, [sequence_frame(pds[0], seq, t, locators) for t in seq.times], seq.times)
+    path = output.with_suffix(".json")
+    write_text(out.path(path.name), json_text(sequence_report(seq, list(keyframes), [s.n for s in shapes])),
+               path)
+    return seq, shapes
+
+
 def demo_inputs(folder: Path) -> tuple[Path, Path]:
     """Write the embedded demo contours (every DEMO_STRIDE-th point) into ``folder``."""
-    from ..shape import Shape
     from ..io.vtkio import polydata_from_shape
     paths = []
     for phase, pts in zip(("ED", "ES"), _demo_points()):
@@ -139,7 +173,8 @@ DEMO_FILES = ("morph.pvd", "morph.json", "matches.png", "shapes.png", "morph.gif
 
 
 def run_demo(folder: Path, options: dict, progress) -> None:
-    """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures.
+    """``modalmorph demo``: morph the embedded pair; write the morph, its report and pictures, and
+    the cycle ED -> ES -> ED as a keyframe sequence (cycle.pvd, cycle.json, cycle.gif).
 
     Everything is written into a staging folder and switched in at the end, so a bad option or
     any failure leaves ``folder`` as it was (and does not create it).
@@ -158,4 +193,16 @@ def run_demo(folder: Path, options: dict, progress) -> None:
         out.commit()
     print(f"{result.match.n_matched} of {S.n} source nodes matched; {len(result.times)} frames; "
           f"final mean distance {100 * result.metrics['mean_distance'][-1]:.2f}% of the target's size")
-    print(f"wrote {folder}/morph.pvd, morph.json, matches.png, shapes.png, morph.gif")
+    # The cardiac cycle ED -> ES -> ED as one keyframe sequence on the ED contour's mesh.
+    keys = [folder / _demo_name("ED"), folder / _demo_name("ES")]
+    output = folder / "cycle.pvd"
+    with pvd_outputs(output, inputs=tuple(keys), extra=(folder / "cycle.json", folder / "cycle.gif")) as out:
+        cycle, _ = _stage_sequence(out, keys, output, options, progress, True,
+                                   None if "frames" in options else 12)
+        draw_gif(cycle.frames, T.points, cycle.times, out.path("cycle.gif"))
+        out.commit()
+    print(f"cycle ED -> ES -> ED: {len(cycle.times)} frames, keyframes at times "
+          f"{', '.join(f'{t:g}' for t in cycle.keyframe_times)}; mean distance to each keyframe "
+          f"{', '.join(f'{100 * d:.2f}%' for d in cycle.metrics['keyframe_mean_distance'])}")
+    print(f"wrote {folder}/morph.pvd, morph.json, matches.png, shapes.png, morph.gif, cycle.pvd, "
+          "cycle.json, cycle.gif")

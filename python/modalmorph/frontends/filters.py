@@ -29,12 +29,12 @@ from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
 from .. import match, morph
 from ..errors import ModalMorphError
-from ..geometry import point_tree
+from ..cells import CellLocator
 from ..options import DEFAULTS
 from ..results import Match, Morph
 from ..shape import Shape
 from ..io.vtkio import (add_point_array, morph_frame, points_like, polydata_from_shape, polydata_points,
-                        shape_from_polydata)
+                        sequence_frame, shape_from_polydata)
 
 _SDDP = vtkStreamingDemandDrivenPipeline
 
@@ -152,8 +152,8 @@ class _ShapePairFilter(VTKPythonAlgorithmBase):
             setattr(cls, f"Set{prop.name}", setter)
             setattr(cls, f"Get{prop.name}", getter)
 
-    def __init__(self, n_outputs: int) -> None:
-        super().__init__(nInputPorts=2, inputType="vtkPolyData", nOutputPorts=n_outputs,
+    def __init__(self, n_outputs: int, n_inputs: int = 2) -> None:
+        super().__init__(nInputPorts=n_inputs, inputType="vtkPolyData", nOutputPorts=n_outputs,
                          outputType="vtkPolyData")
         self._values = {p.name: p.default for p in self.properties}
 
@@ -258,7 +258,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
         super().__init__(n_outputs=1)
         self._key: Optional[tuple] = None
         self._solution: Morph | Exception | None = None
-        self._target: tuple = ()                        # target points and their k-d tree
+        self._target: tuple = ()                        # target Shape and its CellLocator
         self.solve_count = 0
 
     def GetSolveCount(self) -> int:
@@ -276,7 +276,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
                 options = self.options()
                 source, target = self._shapes(source_pd, target_pd, options["dim"])
                 self._solution = morph(source, target, progress=self._progress, **options)
-                self._target = (target.points, point_tree(target.points))
+                self._target = (target, CellLocator(target))
             except Exception as exc:  # noqa: BLE001 -- kept, reported by RequestData
                 self._solution = exc
         if isinstance(self._solution, Exception):
@@ -314,6 +314,131 @@ class LagrangeMorphFilter(_ShapePairFilter):
             source_pd = self.GetInputDataObject(0, 0)
             time = _requested_time(out_info.GetInformationObject(0), result.times)
             frame = morph_frame(source_pd, result, time, *self._target)
+        except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
+            return self._fail(exc, out_info)
+        output = vtkPolyData.GetData(out_info, 0)
+        output.ShallowCopy(frame)
+        output.GetInformation().Set(vtkDataObject.DATA_TIME_STEP(), time)
+        return 1
+
+
+class ModalSequenceFilter(_ShapePairFilter):
+    """One morph through the time steps of a temporal polydata input (one shape per phase, e.g. a
+    .pvd or a file series of segmented surfaces), on the first step's mesh throughout.
+
+    Keyframe i is the input's i-th time step; the output's time steps are the sequence's frame
+    times (keyframe i at time i, see :func:`modalmorph.sequence`), and its frames are those of
+    ``modalmorph sequence`` (:func:`modalmorph.io.vtkio.sequence_frame`: the morph filter's
+    arrays, plus field data ``Segment`` and ``Keyframe``).  ``Periodic`` adds the return to the
+    first keyframe; ``FramesPerSegment`` (0: the engine's ``frames`` less one) sets the frames
+    each segment adds.  The solve is cached on the input and the properties.
+    """
+
+    properties = PROPERTIES
+
+    def __init__(self) -> None:
+        super().__init__(n_outputs=1, n_inputs=1)
+        self._periodic, self._frames_per_segment = 0, 0
+        self._key: Optional[tuple] = None
+        self._solution: Any = None
+        self._first: Optional[vtkPolyData] = None
+        self._locators: dict = {}
+        self.solve_count = 0
+
+    def SetPeriodic(self, value: int) -> None:
+        """Return from the last keyframe to the first (1) or not (0)."""
+        if int(value) != self._periodic:
+            self._periodic = int(value)
+            self.Modified()
+
+    def GetPeriodic(self) -> int:
+        """Whether the sequence returns to the first keyframe."""
+        return self._periodic
+
+    def SetFramesPerSegment(self, value: int) -> None:
+        """Frames each segment adds; 0 = the engine's ``frames`` option less one."""
+        if int(value) != self._frames_per_segment:
+            self._frames_per_segment = int(value)
+            self.Modified()
+
+    def GetFramesPerSegment(self) -> int:
+        """Frames each segment adds (0: the engine's default)."""
+        return self._frames_per_segment
+
+    def GetSolveCount(self) -> int:
+        """How many times the sequence has been solved (not taken from the cache)."""
+        return self.solve_count
+
+    def _keyframes(self) -> list:
+        """Deep copies of the input at each of its time steps."""
+        connection = self.GetInputConnection(0, 0)
+        producer, port = connection.GetProducer(), connection.GetIndex()
+        producer.UpdateInformation()
+        info = producer.GetOutputInformation(port)
+        steps = list(info.Get(_SDDP.TIME_STEPS()) or ()) if info.Has(_SDDP.TIME_STEPS()) else []
+        if len(steps) < 2:
+            raise ModalMorphError("Input has fewer than 2 time steps; give a temporal source with one "
+                                  "shape per phase (a .pvd collection or a file series)")
+        out = []
+        for t in steps:
+            producer.UpdateTimeStep(t)
+            pd = vtkPolyData()
+            pd.DeepCopy(producer.GetOutputDataObject(port))
+            out.append((t, pd))
+        return out
+
+    def _solve(self):
+        """The sequence of the current input and properties, solved once per change of either."""
+        producer = self.GetInputConnection(0, 0).GetProducer()
+        key = (producer.GetMTime(), self._periodic, self._frames_per_segment,
+               tuple(sorted(self._values.items())))
+        if key != self._key:
+            self._key = key
+            self.solve_count += 1
+            try:
+                from ..sequence import sequence
+                options = self.options()
+                if self._frames_per_segment:                    # it replaces the Frames property
+                    options.pop("frames", None)
+                keys = self._keyframes()
+                shapes = [shape_from_polydata(pd, dim=options["dim"], name=f"Input at time {t:g}")
+                          for t, pd in keys]
+                self._solution = sequence(shapes, periodic=bool(self._periodic),
+                                          frames_per_segment=self._frames_per_segment or None,
+                                          progress=self._progress, **options)
+                self._first, self._locators = keys[0][1], {}
+            except Exception as exc:  # noqa: BLE001 -- kept, reported by RequestData
+                self._solution = exc
+        if isinstance(self._solution, Exception):
+            raise self._solution
+        return self._solution
+
+    def RequestInformation(self, request, in_info, out_info) -> int:
+        """Solve (the time steps depend on the solution) and publish TIME_STEPS and TIME_RANGE."""
+        info = out_info.GetInformationObject(0)
+        info.Remove(_SDDP.TIME_STEPS())
+        info.Remove(_SDDP.TIME_RANGE())
+        try:
+            times = [float(t) for t in self._solve().times]
+        except Exception:  # noqa: BLE001 -- RequestData reports it and empties the output
+            return 1
+        info.Set(_SDDP.TIME_STEPS(), times, len(times))
+        info.Set(_SDDP.TIME_RANGE(), [times[0], times[-1]], 2)
+        return 1
+
+    def RequestUpdateExtent(self, request, in_info, out_info) -> int:
+        """Ask the input for its data without this filter's time: sequence time is its own."""
+        info = in_info[0].GetInformationObject(0)
+        if info is not None:
+            info.Remove(_SDDP.UPDATE_TIME_STEP())
+        return 1
+
+    def RequestData(self, request, in_info, out_info) -> int:
+        """The sequence's shape at the requested time, with its arrays and metrics."""
+        try:
+            seq = self._solve()
+            time = _requested_time(out_info.GetInformationObject(0), seq.times)
+            frame = sequence_frame(self._first, seq, time, self._locators)
         except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
             return self._fail(exc, out_info)
         output = vtkPolyData.GetData(out_info, 0)

@@ -58,7 +58,11 @@ def morph_report(morph: Morph, source: str, target: str, n_source: int, n_target
                      "info": {k: v for k, v in morph.match.info.items() if k not in ("params",)}},
         "frames": {"count": int(len(morph.times)), "converged": bool(m["converged"]),
                    "time": morph.times, "mean_distance_to_target": m["mean_distance"],
-                   "hausdorff_to_target": m["hausdorff"], "strain_energy": m["strain_energy"]},
+                   "hausdorff_to_target": m["hausdorff"], "strain_energy": m["strain_energy"],
+                   "excursion": m["excursion"], "overshoot": m["overshoot"],
+                   "self_intersections": m["self_intersections"],
+                   "flipped_triangles": m["flipped_triangles"], "folds": m["folds"],
+                   "distances": "vertex to cell, symmetric, over the target's bounding-box diagonal"},
         "timings_s": morph.timings,
     })
 
@@ -66,6 +70,32 @@ def morph_report(morph: Morph, source: str, target: str, n_source: int, n_target
 def json_text(data: dict) -> str:
     """The JSON text of ``data``, refusing NaN and infinity."""
     return json.dumps(data, indent=1, allow_nan=False)
+
+
+def sequence_report(seq, keyframes: list, points: list) -> dict:
+    """The JSON report of a keyframe sequence (:class:`modalmorph.sequence.Sequence`): keyframe
+    times and distances, every frame's metrics, and one morph report per segment."""
+    m = seq.metrics
+    per_frame = {k: v for k, v in m.items() if np.ndim(v) == 1 and len(v) == len(seq.times)}
+    n = len(keyframes)
+    segments = [morph_report(s, f"keyframe {i} (tracked on keyframe 0's mesh)",
+                             str(keyframes[(i + 1) % n]), points[0], points[(i + 1) % n])
+                for i, s in enumerate(seq.segments)]
+    for r in segments:
+        r.pop("versions")
+    return _plain({
+        "inputs": {"keyframes": [str(k) for k in keyframes], "points": points},
+        "parameters": {k: v for k, v in seq.params.items() if k != "segments"},
+        "versions": versions(),
+        "keyframe_times": seq.keyframe_times,
+        "keyframe_mean_distance": m["keyframe_mean_distance"],
+        "keyframe_hausdorff": m["keyframe_hausdorff"],
+        "frames": dict(per_frame, count=int(len(seq.times)), time=seq.times, folds=m["folds"],
+                       distances="vertex to cell, symmetric, to the keyframe each frame moves to, "
+                                 "over its bounding-box diagonal"),
+        "segments": segments,
+        "timings_s": seq.timings,
+    })
 
 
 def write_json(data: dict, path: str | os.PathLike) -> None:

@@ -17,7 +17,7 @@ from vtkmodules.vtkCommonMisc import vtkErrorCode
 from vtkmodules.vtkCommonDataModel import vtkCellArray, vtkPolyData
 
 from ..errors import ModalMorphError
-from ..geometry import nearest_distances, point_tree
+from ..cells import CellLocator
 from ..results import Morph
 from ..shape import Shape, as_shape, infer_dim
 from .isolated import read_isolated
@@ -134,35 +134,70 @@ def add_field_value(pd: vtkPolyData, name: str, value) -> None:
     pd.GetFieldData().AddArray(arr)
 
 
-def morph_frame(source_pd: vtkPolyData, result: Morph, time: float, target_points: np.ndarray,
-                target_tree=None) -> vtkPolyData:
+def morph_frame(source_pd: vtkPolyData, result: Morph, time: float, target: Shape,
+                locator: CellLocator | None = None) -> vtkPolyData:
     """The morph's shape at ``time`` with the source's cells, as written by the CLI and the
     ParaView filter alike.
 
     Point data, in the input's length unit: ``Displacement`` (vector from the source's points),
-    ``DistanceToTarget`` (to the nearest target point) and ``DistanceToGoal`` (to the point the
-    vertex is pulled to: its match, or its neighbourhood target).  Field data: ``TimeValue`` and
-    the frame's metrics, named from their keys (``mean_distance`` -> ``MeanDistance``); per-frame
-    ones are interpolated in time like the shape, so at a frame time they are that frame's.
+    ``DistanceToTarget`` (to the closest point of the target's cells, see
+    :mod:`modalmorph.cells`) and ``DistanceToGoal`` (to the point the vertex is pulled to: its
+    match, or its neighbourhood target).  Field data: ``TimeValue`` and the frame's metrics,
+    named from their keys (``mean_distance`` -> ``MeanDistance``, ``self_intersections`` ->
+    ``SelfIntersections``); per-frame ones are interpolated in time like the shape (counts take
+    the larger of the two frames around ``time``), so at a frame time they are that frame's.
 
     Parameters
     ----------
-    target_tree : cKDTree, optional
-        :func:`modalmorph.geometry.point_tree` of ``target_points``, to share between frames.
+    target : Shape
+        The morph's target.
+    locator : CellLocator, optional
+        :class:`modalmorph.cells.CellLocator` of ``target``, to share between frames.
     """
     points = result.at(time)
-    tree = point_tree(target_points) if target_tree is None else target_tree
+    locator = CellLocator(target) if locator is None else locator
     frame = polydata_like(source_pd, points)
     add_point_array(frame, "Displacement", polydata_points(frame) - polydata_points(source_pd))
-    add_point_array(frame, "DistanceToTarget", nearest_distances(points, target_points, tree))
+    add_point_array(frame, "DistanceToTarget", locator.query(points).distance)
     add_point_array(frame, "DistanceToGoal", np.linalg.norm(points - result.targets, axis=1))
     add_field_value(frame, "TimeValue", time)
     for name, value in result.metrics.items():
-        if np.ndim(value) == 1 and len(value) == len(result.times):
-            value = np.interp(time, result.times, value)
         add_field_value(frame, "".join(part[:1].upper() + part[1:] for part in name.split("_")),
-                        float(value))
+                        _at_time(value, time, result.times))
     return frame
+
+
+def sequence_frame(source_pd: vtkPolyData, seq, time: float, locators: dict) -> vtkPolyData:
+    """The frame of a keyframe sequence (:class:`modalmorph.sequence.Sequence`) at ``time``, on
+    the first keyframe's cells: :func:`morph_frame` of the segment showing ``time`` (measured
+    against the keyframe it moves to), plus field data ``Segment`` (its index) and ``Keyframe``
+    (the keyframe index at a keyframe time, else -1).
+
+    ``locators`` caches a :class:`CellLocator` per keyframe index between calls (a dict, filled
+    here).
+    """
+    i = seq.segment_at(time)
+    k = i + 1
+    if k not in locators:
+        locators[k] = CellLocator(seq.keyframes[k])
+    frame = morph_frame(source_pd, seq.segments[i], time, seq.keyframes[k], locators[k])
+    add_field_value(frame, "Segment", i)
+    hit = np.flatnonzero(seq.keyframe_times == time)
+    add_field_value(frame, "Keyframe", int(hit[0]) if len(hit) else -1)
+    return frame
+
+
+def _at_time(value, time: float, times: np.ndarray) -> float:
+    """A metric at ``time``: per-frame floats interpolated, per-frame counts the larger of the
+    two frames around it, scalars as they are."""
+    if np.ndim(value) != 1 or len(value) != len(times):
+        return float(value)
+    value = np.asarray(value)
+    if np.issubdtype(value.dtype, np.integer):
+        i = int(np.clip(np.searchsorted(times, time, side="right") - 1, 0, len(times) - 1))
+        exact = times[i] == time or i == len(times) - 1
+        return float(value[i] if exact else max(value[i], value[i + 1]))
+    return float(np.interp(time, times, value))
 
 
 def read_polydata(path: str | os.PathLike) -> vtkPolyData:

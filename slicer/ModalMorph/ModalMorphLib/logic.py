@@ -38,6 +38,10 @@ CONFIDENCE_ARRAY = "ModalMorphConfidence"
 TIME_FIELD = "ModalMorphTime"
 METRIC_FIELDS = {"mean_distance": "ModalMorphMeanDistance",
                  "hausdorff": "ModalMorphHausdorff",
+                 "excursion": "ModalMorphExcursion",
+                 "overshoot": "ModalMorphOvershoot",
+                 "self_intersections": "ModalMorphSelfIntersections",
+                 "flipped_triangles": "ModalMorphFlippedTriangles",
                  "strain_energy": "ModalMorphStrainEnergy"}
 
 #: Node attribute holding the engine parameters (JSON) on the match model and the sequence.
@@ -135,6 +139,88 @@ class MorphLogic:
             report(1.0, f"Done: {len(morph.times)} frames, {morph.match.n_matched} of {source.n} "
                         "nodes matched")
         return MorphNodes(match_model=match_model, sequence=sequence, browser=browser, morph=morph)
+
+
+@dataclass(frozen=True)
+class SequenceNodes:
+    """The nodes one keyframe sequence added to the scene, and the engine's result.
+
+    Attributes
+    ----------
+    sequence : vtkMRMLSequenceNode
+        One model node per frame on the first keyframe's mesh, indexed by time (keyframe i at
+        time i; attribute :data:`KEYFRAME_TIMES_ATTRIBUTE` lists the keyframe times, JSON).
+    browser : vtkMRMLSequenceBrowserNode
+        Browses ``sequence``.
+    result : modalmorph.Sequence
+        The engine's result the nodes were written from.
+    """
+
+    sequence: Any
+    browser: Any
+    result: Any
+
+
+#: Attribute of a morph sequence made from keyframes: the keyframe times (JSON list).
+KEYFRAME_TIMES_ATTRIBUTE = "ModalMorph.KeyframeTimes"
+
+
+class SequenceLogic:
+    """Morph through the model nodes of a sequence (one model per phase, e.g. a cardiac cycle)."""
+
+    def run(self, keyframes_node, options: Optional[Mapping[str, Any]] = None, periodic: bool = False,
+            frames_per_segment: Optional[int] = None, progress: Optional[Progress] = None) -> SequenceNodes:
+        """Morph through the models of ``keyframes_node`` in index order; add the morph sequence.
+
+        Parameters
+        ----------
+        keyframes_node : vtkMRMLSequenceNode
+            A sequence in a scene whose data nodes are model nodes (at least 2), in one length
+            unit (world coordinates).
+        options : mapping, optional
+            Engine options by name (see :class:`modalmorph.Options`).
+        periodic : bool
+            Return from the last model to the first.
+        frames_per_segment : int, optional
+            Frames each segment adds (see :func:`modalmorph.sequence`).
+        progress : callable(fraction, message), optional
+
+        Raises
+        ------
+        modalmorph.ModalMorphError
+            When the node is not a sequence of at least 2 models in a scene, or on bad input or
+            options; the scene is then left as it was.
+        """
+        options = dict(options or {})
+        make_options(**options)
+        if keyframes_node is None or not keyframes_node.IsA("vtkMRMLSequenceNode"):
+            raise modalmorph.ModalMorphError("the keyframes must be a sequence node (vtkMRMLSequenceNode)")
+        scene = keyframes_node.GetScene()
+        if scene is None:
+            raise modalmorph.ModalMorphError(f"the sequence '{keyframes_node.GetName()}' is not in a scene")
+        count = keyframes_node.GetNumberOfDataNodes()
+        nodes = [keyframes_node.GetNthDataNode(i) for i in range(count)]
+        if count < 2 or any(n is None or not n.IsA("vtkMRMLModelNode") or n.GetPolyData() is None
+                            for n in nodes):
+            raise modalmorph.ModalMorphError(
+                f"the sequence '{keyframes_node.GetName()}' must hold at least 2 model nodes "
+                f"(it holds {count} data nodes)")
+        pds = [world_polydata(n) for n in nodes]
+        dim = options.get("dim")
+        shapes = [shape_from_polydata(pd, dim=dim, name=f"keyframe {i} ('{n.GetName()}')")
+                  for i, (pd, n) in enumerate(zip(pds, nodes))]
+        report = progress or (lambda fraction, message: None)
+        result = modalmorph.sequence(shapes, periodic=periodic, frames_per_segment=frames_per_segment,
+                                     progress=_scaled(report, 0.0, ENGINE_SHARE), **options)
+        report(ENGINE_SHARE, "Writing the sequence")
+        name = f"{keyframes_node.GetName()} morph"
+        with _restored_on_error(scene):
+            sequence = add_sequence(scene, pds[0], result, name)
+            sequence.SetAttribute(KEYFRAME_TIMES_ATTRIBUTE,
+                                  json.dumps([float(t) for t in result.keyframe_times]))
+            browser = add_browser(scene, sequence, f"{name} browser")
+        report(1.0, f"Done: {len(result.times)} frames through {count} keyframes")
+        return SequenceNodes(sequence=sequence, browser=browser, result=result)
 
 
 def _checked_scene(source_node, target_node):
@@ -249,8 +335,9 @@ def add_match_model(scene, source_pd: vtkPolyData, morph: modalmorph.Morph, name
     return node
 
 
-def add_sequence(scene, source_pd: vtkPolyData, morph: modalmorph.Morph, name: str):
-    """Add a sequence of one model node per frame, indexed by :func:`index_value` of its time."""
+def add_sequence(scene, source_pd: vtkPolyData, morph, name: str):
+    """Add a sequence of one model node per frame, indexed by :func:`index_value` of its time
+    (``morph``: a :class:`modalmorph.Morph` or a :class:`modalmorph.Sequence`)."""
     sequence = scene.AddNewNodeByClass("vtkMRMLSequenceNode", scene.GenerateUniqueName(name))
     sequence.SetIndexName(TIME_INDEX_NAME)
     sequence.SetIndexUnit(TIME_UNIT)

@@ -870,7 +870,7 @@
       </DoubleVectorProperty>
 
       <IntVectorProperty name="Steps" command="SetSteps" number_of_elements="1"
-                         default_values="100">
+                         default_values="200">
         <IntRangeDomain name="range" min="1" max="100000"/>
         <Documentation>
           Largest number of time steps of the stop test: the morph spans at most Steps x

@@ -25,9 +25,11 @@ def _one_sentence(exc: Exception) -> None:
 
 
 def _api_outcome(call):
-    """Run ``call`` with warnings as errors: its result, or the ModalMorphError it raised."""
+    """Run ``call`` with warnings as errors (except ModalMorphWarning: frames that fold, a result
+    recorded in metrics['folds']): its result, or the ModalMorphError it raised."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        warnings.simplefilter("ignore", mm.ModalMorphWarning)
         try:
             return call()
         except mm.ModalMorphError as exc:

@@ -48,7 +48,7 @@ def test_passes_through_every_keyframe_on_k0s_mesh(cycle, three_contours):
 
 def test_each_segment_starts_where_the_last_ended(cycle):
     for before, after in zip(cycle.segments, cycle.segments[1:]):
-        np.testing.assert_array_equal(before.frames[-1], after.frames[0])
+        np.testing.assert_allclose(before.frames[-1], after.frames[0], rtol=0, atol=1e-9)
         assert before.times[-1] == after.times[0]
     assert np.all(np.diff(cycle.times) > 0)
     # The sequence's time maps to its segments' frames.

@@ -145,19 +145,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command; returns the exit code.  ModalMorph warnings (e.g. frames that fold) are
-    printed as one line on stderr each."""
-    with warnings.catch_warnings():
+    printed after a successful command, one line on stderr each (a failed command wrote nothing
+    they could be about: its one line is the error)."""
+    with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", ModalMorphWarning)
-        shown = warnings.showwarning
-
-        def show(message, category, filename, lineno, file=None, line=None):
-            if issubclass(category, ModalMorphWarning):
-                sys.stderr.write(f"modalmorph: warning: {message}\n")
-            else:
-                shown(message, category, filename, lineno, file, line)
-
-        warnings.showwarning = show
-        return _run(argv)
+        code = _run(argv)
+    for w in caught:
+        if not issubclass(w.category, ModalMorphWarning):
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        elif code == 0:
+            sys.stderr.write(f"modalmorph: warning: {w.message}\n")
+    return code
 
 
 def _run(argv: list[str] | None) -> int:

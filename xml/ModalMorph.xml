@@ -803,6 +803,29 @@
         </Documentation>
       </DoubleVectorProperty>
 
+      <StringVectorProperty name="Refine" command="SetRefine" number_of_elements="1"
+                            default_values="modal-cpd">
+        <StringListDomain name="list">
+          <String value="modal-cpd"/>
+          <String value="none"/>
+        </StringListDomain>
+        <Documentation>
+          modal-cpd: the modal matches refined by an EM registration in which the source moves by
+          a similarity plus its own low-order modes, penalised by their elastic energy; every
+          vertex gets a point on the target (MatchedPosition) and a confidence. none: the
+          paper's modal matching alone.
+        </Documentation>
+      </StringVectorProperty>
+
+      <DoubleVectorProperty name="MinConfidence" command="SetMinConfidence" number_of_elements="1"
+                            default_values="0.0">
+        <DoubleRangeDomain name="range" min="0" max="1"/>
+        <Documentation>
+          Vertices whose match confidence (posterior probability, 0-1) is below this are left
+          unmatched (MatchedTarget -1); 0 matches every vertex.
+        </Documentation>
+      </DoubleVectorProperty>
+
       <DoubleVectorProperty name="Radius" command="SetRadius" number_of_elements="1"
                             default_values="0" panel_visibility="advanced">
         <DoubleRangeDomain name="range" min="0"/>
@@ -921,6 +944,8 @@
         <Property name="MatchModes"/>
         <Property name="Assignment"/>
         <Property name="MaxAffinity"/>
+        <Property name="Refine"/>
+        <Property name="MinConfidence"/>
       </PropertyGroup>
       <PropertyGroup label="Dynamics">
         <Property name="Radius"/>

@@ -38,8 +38,9 @@ AFFINITY_FLOOR = 1e-6
 #: about an axis a start spun about it can score a twisted match a few per cent better than the
 #: right one (3.5 % on a near-axisymmetric ventricle, whose right run is precise to 1.00 and the
 #: twisted one 0.64), while real failures of the given orientation score 5-7 times worse (a contour
-#: turned 45 degrees: 1.01 against 0.145).  20 % lies well between the two (see
-#: /work/shared/design/registration.md and ``docs/correspondence.md``).
+#: turned 45 degrees: 1.01 against 0.145), and a 30-degree turn of the synthetic contours with bars
+#: 13-17 % worse.  10 % lies between the 3.5 % ambiguity and the smallest real improvement (20 %
+#: kept the wrong run on all three 30-degree bar contours; see ``docs/correspondence.md``).
 ORIENTATION_MARGIN = 0.1
 #: Turn between the start rotations, degrees.
 START_ANGLE = 25.0

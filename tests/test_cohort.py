@@ -101,10 +101,52 @@ def test_manifest_columns_and_errors(tmp_path):
     for text, message in (("id,source\n", "no target column"), ("id,source,target\n", "no rows"),
                           ("id,source,target\nx,a,b\nx,c,d\n", "appears twice"),
                           ("id,source,target\n../up,a,b\n", "cannot name a folder"),
-                          ("id,source,target,sequence\nx,a,b,c\n", "keyframe sequences")):
+                          ("id,sequence\n", "no rows")):
         m.write_text(text)
         with pytest.raises(ModalMorphError, match=message):
             read_manifest(m)
+
+
+def test_manifest_sequence_rows(tmp_path):
+    m = tmp_path / "m.csv"
+    m.write_text("id,source,target,sequence,periodic,frames_per_segment,label\n"
+                 "cycle,,,ed.vtp; es.vtp ;mid.vtp,yes,8,\n"
+                 "pair,s.vtp,t.vtp,,,,\n"
+                 "both,s.vtp,,ed.vtp;es.vtp,,,\n"
+                 "one,,,ed.vtp,,,\n"
+                 "labels,,,ed.vtp;es.vtp,,,2\n"
+                 "stray,s.vtp,t.vtp,,no,,\n")
+    cycle, pair, both, one, labels, stray = read_manifest(m)
+    assert cycle.sequence == tuple(str(tmp_path / f) for f in ("ed.vtp", "es.vtp", "mid.vtp"))
+    assert cycle.sequence_options == {"periodic": True, "frames_per_segment": 8} and cycle.error is None
+    assert (cycle.source, cycle.target) == cycle.sequence[:2]
+    assert pair.sequence == () and pair.error is None
+    assert "both a sequence and a source" in both.error
+    assert "at least two keyframes" in one.error
+    assert "label-image columns" in labels.error
+    assert "apply to keyframe sequences" in stray.error
+
+
+def test_sequence_row_writes_the_cycle_atomically(tmp_path):
+    from modalmorph.frontends.cohort import run_row
+    pair = synthetic.contour_pair(40, 36, angle_deg=5.0, seed=1)
+    for name, shape in (("ed", pair.source), ("es", pair.target)):
+        write_polydata(polydata_from_shape(shape), tmp_path / f"{name}.vtp")
+    m = tmp_path / "m.csv"
+    m.write_text("id,sequence,periodic,frames_per_segment\ncycle,ed.vtp;es.vtp,true,6\n")
+    row, = read_manifest(m)
+    out = tmp_path / "out"
+    out.mkdir()
+    estimate = estimate_bytes(row)
+    record = run_row(row, str(out), estimate)
+    assert record["status"] == "ok", record["error"]
+    report = json.loads((out / "cycle" / "morph.json").read_text())
+    assert report["keyframe_times"] == [0.0, 1.0, 2.0]
+    frames = ET.parse(out / "cycle" / "morph.pvd").getroot().findall(".//DataSet")
+    assert len(frames) == 2 * 6 + 1      # K0, then 6 frames per segment
+    assert 0 < record["matched_fraction"] <= 1 and record["final_mean_distance"] < 0.01
+    assert json.loads((out / "cycle" / "row.json").read_text())["periodic"] is True
+    assert not (out / STAGING).exists() or not any((out / STAGING).iterdir())
 
 
 def ring(tmp_path, n):

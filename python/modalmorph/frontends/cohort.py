@@ -2,9 +2,10 @@
 distributed (a local cluster of worker processes, or an existing scheduler).
 
 Each row that succeeds appears as ``DIR/<id>/`` at once: the worker writes the morph (with the
-project's writers, :func:`modalmorph.frontends.commands.run_morph`) and ``row.json`` into a
-staging folder ``DIR/.staging/<id>.<random>/`` and renames it into place, so a killed worker
-leaves no half-written row folder (only a staging folder, removed at the end of the batch).
+project's writers, :func:`modalmorph.frontends.commands.run_morph`, or ``run_sequence`` for a
+keyframe row) and ``row.json`` into a staging folder ``DIR/.staging/<id>.<random>/`` and renames
+it into place, so a killed worker leaves no half-written row folder (only a staging folder,
+removed at the end of the batch).
 ``DIR/summary.csv`` has one line per manifest row; it is rewritten as results arrive.
 
 A rerun skips rows whose folder exists, keeps earlier failures (``--retry-failed`` runs them
@@ -34,6 +35,9 @@ from ..io.summary import COLUMNS, draw_summary, read_summary_csv, write_summary_
 
 #: Columns every manifest has.
 REQUIRED = ("id", "source", "target")
+#: Keyframe-sequence columns: ``sequence`` holds the keyframe paths separated by ';' (the row's
+#: source and target cells then stay empty); see :func:`modalmorph.sequence`.
+SEQUENCE_COLUMNS = {"sequence": str, "periodic": bool, "frames_per_segment": int}
 #: Label-image columns and their types (see :func:`modalmorph.io.labels.surface_from_labels`).
 LABEL_COLUMNS = {"label": int, "target_vertices": int, "smoothing_iterations": int, "pass_band": float,
                  "largest_component": bool, "extractor": str}
@@ -65,6 +69,11 @@ class Row:
         Engine options given in the row (the rest keep the engine's defaults).
     labels : dict
         Label-image options given in the row.
+    sequence : tuple of str
+        A keyframe row's keyframe paths (absolute), K0 first; empty for a source/target row, whose
+        ``source`` and ``target`` then are the first two keyframes.
+    sequence_options : dict
+        ``periodic`` and ``frames_per_segment`` when the row gives them.
     error : str or None
         Why the row cannot run (a bad value in one of its cells), found before any work.
     """
@@ -74,6 +83,8 @@ class Row:
     target: str
     options: dict = field(default_factory=dict)
     labels: dict = field(default_factory=dict)
+    sequence: tuple = ()
+    sequence_options: dict = field(default_factory=dict)
     error: Optional[str] = None
 
 
@@ -130,14 +141,12 @@ def read_manifest(path: str | os.PathLike) -> list[Row]:
         reader = csv.DictReader(fh)
         columns = [c.strip() for c in (reader.fieldnames or [])]
         records = [{(k or "").strip(): (v or "").strip() for k, v in rec.items()} for rec in reader]
-    missing = [c for c in REQUIRED if c not in columns]
+    required = ("id",) if "sequence" in columns else REQUIRED
+    missing = [c for c in required if c not in columns]
     if missing:
         raise ModalMorphError(f"{path}: the manifest has no {', '.join(missing)} column; its first line "
-                              "must name the columns id,source,target (then any options)")
-    if "sequence" in columns:
-        raise ModalMorphError(f"{path}: a 'sequence' column needs keyframe sequences (modalmorph.sequence), "
-                              "which this version does not have; give one source,target pair per row")
-    valid = set(REQUIRED) | set(LABEL_COLUMNS) | set(OPTION_NAMES)
+                              "must name the columns id,source,target or id,sequence (then any options)")
+    valid = set(REQUIRED) | set(LABEL_COLUMNS) | set(SEQUENCE_COLUMNS) | set(OPTION_NAMES)
     unknown = [c for c in columns if c not in valid]
     if unknown:
         raise ModalMorphError(f"{path}: unknown column{'s' if len(unknown) > 1 else ''} {', '.join(unknown)}; "
@@ -154,29 +163,47 @@ def read_manifest(path: str | os.PathLike) -> list[Row]:
         if rid in seen:
             raise ModalMorphError(f"{path}, line {line}: id {rid!r} appears twice; ids must be unique")
         seen.add(rid)
-        options, labels, error = {}, {}, None
+        options, labels, sequence_options, error = {}, {}, {}, None
         try:
             for name, text in rec.items():
-                if not text or name in REQUIRED:
+                if not text or name in REQUIRED or name == "sequence":
                     continue
                 if name in LABEL_COLUMNS:
                     labels[name] = _convert(name, text, LABEL_COLUMNS[name])
+                elif name in SEQUENCE_COLUMNS:
+                    sequence_options[name] = _convert(name, text, SEQUENCE_COLUMNS[name])
                 elif name in CHOICES:
                     options[name] = text
                 else:
                     options[name] = _convert(name, text, _engine_type(name))
         except ModalMorphError as exc:
             error = str(exc)
-        paths = []
-        for name in ("source", "target"):
-            p = Path(rec.get(name, ""))
-            paths.append(str(p if p.is_absolute() else (path.parent / p).resolve()))
-            if not rec.get(name) and error is None:
-                error = f"the row has no {name}"
-        rows.append(Row(rid, paths[0], paths[1], options, labels, error))
+        keyframes = tuple(_resolved(path, k.strip()) for k in rec.get("sequence", "").split(";") if k.strip())
+        if keyframes:
+            if (rec.get("source") or rec.get("target")) and error is None:
+                error = "the row gives both a sequence and a source or target; give one of them"
+            elif len(keyframes) < 2 and error is None:
+                error = "a sequence needs at least two keyframes, separated by ';'"
+            elif labels and error is None:
+                error = "label-image columns apply to source,target rows, not to keyframe sequences"
+            paths = [keyframes[0], keyframes[min(1, len(keyframes) - 1)]]
+        else:
+            paths = [_resolved(path, rec.get(name, "")) for name in ("source", "target")]
+            for name in ("source", "target"):
+                if not rec.get(name) and error is None:
+                    error = f"the row has no {name}"
+            if sequence_options and error is None:
+                error = "periodic and frames_per_segment apply to keyframe sequences (a sequence column)"
+        rows.append(Row(rid, paths[0], paths[1], options, labels, keyframes, sequence_options, error))
     if not rows:
         raise ModalMorphError(f"{path}: the manifest has no rows")
     return rows
+
+
+def _resolved(manifest: Path, text: str) -> str:
+    """A manifest cell's path, absolute (relative ones are taken from the manifest's folder)."""
+    p = Path(text)
+    return str(p if p.is_absolute() else (manifest.parent / p).resolve())
 
 
 def _point_count(path: str, labels: dict) -> tuple[int, int]:
@@ -205,6 +232,11 @@ def estimate_bytes(row: Row) -> int:
     from ..options import make_options
     opts = make_options(**row.options)
     (n1, d1), (n2, _) = _point_count(row.source, row.labels), _point_count(row.target, row.labels)
+    frame_count = opts.frames
+    if row.sequence:   # K0's mesh morphed to every keyframe: the largest segment, all frames kept
+        n2 = max(_point_count(k, {})[0] for k in row.sequence[1:])
+        segments = len(row.sequence) - 1 + int(bool(row.sequence_options.get("periodic")))
+        frame_count = segments * (row.sequence_options.get("frames_per_segment") or opts.frames)
     dim = opts.dim or d1
     p = plan(n1, n2, dim, opts.element, opts.scale, opts.nodes)
     if p.path == "dense":
@@ -213,7 +245,7 @@ def estimate_bytes(row: Row) -> int:
         model = dense_estimate((p.nodes, p.nodes), dim)[1]
     else:
         model = 8.0 * DENSE_COPIES * max(n1, n2) * dim * (AXIAL_MODES + 1)
-    frames = 8.0 * opts.frames * n1 * dim * 3  # frames, and the interpolation around them
+    frames = 8.0 * frame_count * n1 * dim * 3  # frames, and the interpolation around them
     return int(BASE_BYTES + model + frames)
 
 
@@ -266,7 +298,7 @@ def run_row(row: Row, out_dir: str, estimated: Optional[int] = None) -> dict:
     Never raises for a problem of the row itself: a failed row's record has status ``failed`` and
     the error message.  Runs on a Dask worker (or anywhere).
     """
-    from .commands import run_morph
+    from .commands import run_morph, run_sequence
     from ..io.report import write_json
     final = Path(out_dir) / row.id
     staging = Path(out_dir) / STAGING / f"{row.id}.{uuid.uuid4().hex[:12]}"
@@ -274,14 +306,21 @@ def run_row(row: Row, out_dir: str, estimated: Optional[int] = None) -> dict:
     try:
         with _PeakMemory() as memory:
             staging.mkdir(parents=True)
-            result, S, _ = run_morph(Path(row.source), Path(row.target), staging / "morph.pvd", row.options,
-                                     None, row.labels)
+            if row.sequence:
+                result, shapes = run_sequence([Path(k) for k in row.sequence], staging / "morph.pvd",
+                                              row.options, None, **row.sequence_options)
+                matched = min(result.metrics["matched"]) / shapes[0].n
+            else:
+                result, S, _ = run_morph(Path(row.source), Path(row.target), staging / "morph.pvd",
+                                         row.options, None, row.labels)
+                matched = result.match.n_matched / S.n
         m = result.metrics
-        record = _record(row, "ok", estimated=estimated, matched_fraction=result.match.n_matched / S.n,
+        record = _record(row, "ok", estimated=estimated, matched_fraction=matched,
                          final_mean_distance=float(m["mean_distance"][-1]),
                          final_hausdorff=float(m["hausdorff"][-1]), seconds=time.perf_counter() - t0,
                          peak_memory_mb=round(memory.peak / 2 ** 20, 1) if memory.peak else None)
-        write_json(dict(record, options=row.options, labels=row.labels), staging / "row.json")
+        write_json(dict(record, options=row.options, labels=row.labels, sequence=list(row.sequence),
+                        **row.sequence_options), staging / "row.json")
         try:
             os.rename(staging, final)
         except OSError:
@@ -472,7 +511,8 @@ def add_batch_parser(sub) -> None:
     """The ``batch`` sub-command's arguments."""
     p = sub.add_parser("batch", help="morph every row of a manifest on Dask (a local cluster or a scheduler)",
                        description="Morph every row of MANIFEST.csv (columns id,source,target, optional "
-                                   "label-image and engine-option columns) into DIR/<id>/, with DIR/summary.csv.")
+                                   "label-image and engine-option columns; or id,sequence with keyframe paths "
+                                   "separated by ';') into DIR/<id>/, with DIR/summary.csv.")
     p.add_argument("manifest", type=Path, help="manifest CSV")
     p.add_argument("-o", "--output", type=Path, required=True, help="output folder DIR")
     where = p.add_mutually_exclusive_group()

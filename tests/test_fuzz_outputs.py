@@ -84,8 +84,12 @@ def old_set(tmp_path, inputs):
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_while_writing_leaves_the_old_set_whole(tmp_path, inputs, old_set, sig):
     out, before = old_set
+    # A shell without job control starts background commands (a CI runner's, say) with SIGINT
+    # ignored, and Python then keeps it ignored, as any program should: the child gets the
+    # default disposition back, as from an interactive terminal.
     proc = subprocess.Popen(command("morph", *inputs, "-o", out, *LONG), env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert wait_for_frames(tmp_path, 50, proc), proc.communicate()
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)

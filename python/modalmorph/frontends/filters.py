@@ -242,41 +242,35 @@ def match_lines(source_pd: vtkPolyData, target_pd: vtkPolyData, result: Match) -
     return out
 
 
-class LagrangeMorphFilter(_ShapePairFilter):
-    """Transitional shapes from the source to the target, as a temporal output.
+class _TemporalFilter(_ShapePairFilter):
+    """A filter whose output is temporal: its time steps are those of a cached solve.
 
-    The output's time steps are the engine's frame times (model time units); the shape at a
-    requested time is clamped to that range and interpolated linearly between frames; its point
-    and field data are those of the CLI's frames (:func:`modalmorph.io.vtkio.morph_frame`). The solve
-    is cached on the inputs' modification times and the properties, so a new time only re-samples
-    it.
+    Subclasses give :meth:`_key` (what the solve depends on), :meth:`_compute` (the solve) and
+    :meth:`_frame` (the output at one time of it).  The solve is redone only when the key changes;
+    an error is kept with the key and reported by ``RequestData`` (an empty output, one message).
     """
 
-    properties = PROPERTIES
-
-    def __init__(self) -> None:
-        super().__init__(n_outputs=1)
-        self._key: Optional[tuple] = None
-        self._solution: Morph | Exception | None = None
-        self._target: tuple = ()                        # target Shape and its CellLocator
+    def __init__(self, n_inputs: int) -> None:
+        super().__init__(n_outputs=1, n_inputs=n_inputs)
+        self._cache_key: Optional[tuple] = None
+        self._solution: Any = None
         self.solve_count = 0
 
     def GetSolveCount(self) -> int:
-        """How many times the morph has been solved (not taken from the cache)."""
+        """How many times the output has been solved (not taken from the cache)."""
         return self.solve_count
 
-    def _solve(self) -> Morph:
-        """The morph of the current inputs and properties, solved once per change of either."""
-        source_pd, target_pd = self._inputs()
-        key = (source_pd.GetMTime(), target_pd.GetMTime(), tuple(sorted(self._values.items())))
-        if key != self._key:
-            self._key = key
+    def _update_inputs(self) -> None:
+        """Bring the inputs up to date before the key is read (nothing by default)."""
+
+    def _solve(self):
+        """The solution for the current inputs and properties, computed once per change of either."""
+        key = self._key()
+        if key != self._cache_key:
+            self._cache_key = key
             self.solve_count += 1
             try:
-                options = self.options()
-                source, target = self._shapes(source_pd, target_pd, options["dim"])
-                self._solution = morph(source, target, progress=self._progress, **options)
-                self._target = (target, CellLocator(target))
+                self._solution = self._compute()
             except Exception as exc:  # noqa: BLE001 -- kept, reported by RequestData
                 self._solution = exc
         if isinstance(self._solution, Exception):
@@ -289,9 +283,7 @@ class LagrangeMorphFilter(_ShapePairFilter):
         info.Remove(_SDDP.TIME_STEPS())
         info.Remove(_SDDP.TIME_RANGE())
         try:
-            for port in (0, 1):
-                connection = self.GetInputConnection(port, 0)
-                connection.GetProducer().Update(connection.GetIndex())
+            self._update_inputs()
             times = [float(t) for t in self._solve().times]
         except Exception:  # noqa: BLE001 -- RequestData reports it and empties the output
             return 1
@@ -300,20 +292,19 @@ class LagrangeMorphFilter(_ShapePairFilter):
         return 1
 
     def RequestUpdateExtent(self, request, in_info, out_info) -> int:
-        """Ask the inputs for their data without this filter's time: morph time is its own."""
-        for port in (0, 1):
+        """Ask the inputs for their data without this filter's time: the output's time is its own."""
+        for port in range(self.GetNumberOfInputPorts()):
             info = in_info[port].GetInformationObject(0)
             if info is not None:
                 info.Remove(_SDDP.UPDATE_TIME_STEP())
         return 1
 
     def RequestData(self, request, in_info, out_info) -> int:
-        """The shape at the requested time, with its displacement, distances and metrics."""
+        """The output at the requested time, with its arrays and metrics."""
         try:
-            result = self._solve()
-            source_pd = self.GetInputDataObject(0, 0)
-            time = _requested_time(out_info.GetInformationObject(0), result.times)
-            frame = morph_frame(source_pd, result, time, *self._target)
+            solution = self._solve()
+            time = _requested_time(out_info.GetInformationObject(0), solution.times)
+            frame = self._frame(solution, time)
         except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
             return self._fail(exc, out_info)
         output = vtkPolyData.GetData(out_info, 0)
@@ -322,7 +313,44 @@ class LagrangeMorphFilter(_ShapePairFilter):
         return 1
 
 
-class ModalSequenceFilter(_ShapePairFilter):
+class LagrangeMorphFilter(_TemporalFilter):
+    """Transitional shapes from the source to the target, as a temporal output.
+
+    The output's time steps are the engine's frame times (model time units); the shape at a
+    requested time is clamped to that range and interpolated linearly between frames; its point
+    and field data are those of the CLI's frames (:func:`modalmorph.io.vtkio.morph_frame`). The solve
+    is cached on the inputs' modification times and the properties, so a new time only re-samples
+    it.
+    """
+
+    properties = PROPERTIES
+
+    def __init__(self) -> None:
+        super().__init__(n_inputs=2)
+        self._target: tuple = ()                        # target Shape and its CellLocator
+
+    def _update_inputs(self) -> None:
+        for port in (0, 1):
+            connection = self.GetInputConnection(port, 0)
+            connection.GetProducer().Update(connection.GetIndex())
+
+    def _key(self) -> tuple:
+        source_pd, target_pd = self._inputs()
+        return (source_pd.GetMTime(), target_pd.GetMTime(), tuple(sorted(self._values.items())))
+
+    def _compute(self) -> Morph:
+        source_pd, target_pd = self._inputs()
+        options = self.options()
+        source, target = self._shapes(source_pd, target_pd, options["dim"])
+        solution = morph(source, target, progress=self._progress, **options)
+        self._target = (target, CellLocator(target))
+        return solution
+
+    def _frame(self, solution: Morph, time: float) -> vtkPolyData:
+        return morph_frame(self.GetInputDataObject(0, 0), solution, time, *self._target)
+
+
+class ModalSequenceFilter(_TemporalFilter):
     """One morph through the time steps of a temporal polydata input (one shape per phase, e.g. a
     .pvd or a file series of segmented surfaces), on the first step's mesh throughout.
 
@@ -337,13 +365,10 @@ class ModalSequenceFilter(_ShapePairFilter):
     properties = PROPERTIES
 
     def __init__(self) -> None:
-        super().__init__(n_outputs=1, n_inputs=1)
+        super().__init__(n_inputs=1)
         self._periodic, self._frames_per_segment = 0, 0
-        self._key: Optional[tuple] = None
-        self._solution: Any = None
         self._first: Optional[vtkPolyData] = None
         self._locators: dict = {}
-        self.solve_count = 0
 
     def SetPeriodic(self, value: int) -> None:
         """Return from the last keyframe to the first (1) or not (0)."""
@@ -365,10 +390,6 @@ class ModalSequenceFilter(_ShapePairFilter):
         """Frames each segment adds (0: the engine's default)."""
         return self._frames_per_segment
 
-    def GetSolveCount(self) -> int:
-        """How many times the sequence has been solved (not taken from the cache)."""
-        return self.solve_count
-
     def _keyframes(self) -> list:
         """Deep copies of the input at each of its time steps."""
         connection = self.GetInputConnection(0, 0)
@@ -387,64 +408,27 @@ class ModalSequenceFilter(_ShapePairFilter):
             out.append((t, pd))
         return out
 
-    def _solve(self):
-        """The sequence of the current input and properties, solved once per change of either."""
+    def _key(self) -> tuple:
         producer = self.GetInputConnection(0, 0).GetProducer()
-        key = (producer.GetMTime(), self._periodic, self._frames_per_segment,
-               tuple(sorted(self._values.items())))
-        if key != self._key:
-            self._key = key
-            self.solve_count += 1
-            try:
-                from ..sequence import sequence
-                options = self.options()
-                if self._frames_per_segment:                    # it replaces the Frames property
-                    options.pop("frames", None)
-                keys = self._keyframes()
-                shapes = [shape_from_polydata(pd, dim=options["dim"], name=f"Input at time {t:g}")
-                          for t, pd in keys]
-                self._solution = sequence(shapes, periodic=bool(self._periodic),
-                                          frames_per_segment=self._frames_per_segment or None,
-                                          progress=self._progress, **options)
-                self._first, self._locators = keys[0][1], {}
-            except Exception as exc:  # noqa: BLE001 -- kept, reported by RequestData
-                self._solution = exc
-        if isinstance(self._solution, Exception):
-            raise self._solution
-        return self._solution
+        return (producer.GetMTime(), self._periodic, self._frames_per_segment,
+                tuple(sorted(self._values.items())))
 
-    def RequestInformation(self, request, in_info, out_info) -> int:
-        """Solve (the time steps depend on the solution) and publish TIME_STEPS and TIME_RANGE."""
-        info = out_info.GetInformationObject(0)
-        info.Remove(_SDDP.TIME_STEPS())
-        info.Remove(_SDDP.TIME_RANGE())
-        try:
-            times = [float(t) for t in self._solve().times]
-        except Exception:  # noqa: BLE001 -- RequestData reports it and empties the output
-            return 1
-        info.Set(_SDDP.TIME_STEPS(), times, len(times))
-        info.Set(_SDDP.TIME_RANGE(), [times[0], times[-1]], 2)
-        return 1
+    def _compute(self):
+        from ..sequence import sequence
+        options = self.options()
+        if self._frames_per_segment:                    # it replaces the Frames property
+            options.pop("frames", None)
+        keys = self._keyframes()
+        shapes = [shape_from_polydata(pd, dim=options["dim"], name=f"Input at time {t:g}")
+                  for t, pd in keys]
+        solution = sequence(shapes, periodic=bool(self._periodic),
+                            frames_per_segment=self._frames_per_segment or None,
+                            progress=self._progress, **options)
+        self._first, self._locators = keys[0][1], {}
+        return solution
 
-    def RequestUpdateExtent(self, request, in_info, out_info) -> int:
-        """Ask the input for its data without this filter's time: sequence time is its own."""
-        info = in_info[0].GetInformationObject(0)
-        if info is not None:
-            info.Remove(_SDDP.UPDATE_TIME_STEP())
-        return 1
-
-    def RequestData(self, request, in_info, out_info) -> int:
-        """The sequence's shape at the requested time, with its arrays and metrics."""
-        try:
-            seq = self._solve()
-            time = _requested_time(out_info.GetInformationObject(0), seq.times)
-            frame = sequence_frame(self._first, seq, time, self._locators)
-        except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
-            return self._fail(exc, out_info)
-        output = vtkPolyData.GetData(out_info, 0)
-        output.ShallowCopy(frame)
-        output.GetInformation().Set(vtkDataObject.DATA_TIME_STEP(), time)
-        return 1
+    def _frame(self, solution, time: float) -> vtkPolyData:
+        return sequence_frame(self._first, solution, time, self._locators)
 
 
 def _requested_time(info, times: np.ndarray) -> float:

@@ -6,7 +6,6 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 import modalmorph as mm
-from modalmorph import synthetic
 from modalmorph.dynamics.quality import (cell_distances, flipped_triangles, frame_metrics,
                                          path_deviation, self_intersections, warn_folds)
 from modalmorph.cells import CellLocator

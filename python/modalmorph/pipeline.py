@@ -18,8 +18,7 @@ from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, Transition, solve
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
-from .geometry import (Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing,
-                       point_tree)
+from .geometry import Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
 from .options import Options, make_options

@@ -21,7 +21,6 @@ from .dynamics.quality import cell_distances, warn_folds
 from .errors import ModalMorphError, ModalMorphWarning
 from .geometry import bbox_diagonal
 from .pipeline import morph, prepare_shapes
-from .results import Morph
 from .shape import Shape
 
 Progress = Optional[Callable[[float, str], None]]

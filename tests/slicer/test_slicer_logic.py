@@ -349,6 +349,7 @@ def test_any_bad_options_are_one_error_and_leave_the_scene_unchanged(mrml, conto
     before = mrml.node_ids()
     with pytest.raises(modalmorph.ModalMorphError):
         logic.MorphLogic().run(source, target, options)
+    assert mrml.node_ids() == before
 
 
 # ----------------------------------------------------------------------------- keyframe sequences

@@ -168,7 +168,6 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
 
     lam_e = float(body.residual_lambda(e)) if np.any(e) else float(body.lam.max())
     lam = np.concatenate([[0.0], body.lam, [lam_e]])
-    target = np.concatenate([[1.0], d, [1.0]])
     kappa = lam + k
     c = damping(lam, body.band, k, zeta)
     tau = ramp_time(k)

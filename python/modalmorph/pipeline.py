@@ -280,8 +280,12 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     goals, confidence, radius = _goals(models, result, mm, opts)
     body, modes, r = _body(models, opts)
 
+    # One locator of the target's cells for the goals and the metrics; closest points commute
+    # with the normalising frame (a shift and a uniform scale).
+    target_cells = CellLocator(T)
+
     def on_target(points: np.ndarray) -> np.ndarray:
-        return CellLocator(Shape(f1.apply(T.points), T.lines, T.polys)).query(points).points
+        return f1.apply(target_cells.query(f1.undo(points)).points)
 
     sol = solve(body, f1.apply(goals), confidence, on_target,
                 opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
@@ -292,7 +296,7 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     timings["dynamics"] = time.perf_counter() - t0
     _tick(progress, 0.95, "metrics")
     t0 = time.perf_counter()
-    metrics = frame_metrics(frames, S, T, _strain_energy(models, modes, r, sol, opts))
+    metrics = frame_metrics(frames, S, T, _strain_energy(models, modes, r, sol, opts), target_cells=target_cells)
     metrics.update(matched=result.n_matched, converged=sol.settling.converged)
     timings["metrics"] = time.perf_counter() - t0
     params = opts.to_dict()

@@ -183,7 +183,8 @@ def _sample(n: int, limit: int) -> np.ndarray:
 
 
 def frame_metrics(frames: np.ndarray, source: Shape, target: Shape,
-                  strain_energy: np.ndarray, final: Optional[np.ndarray] = None) -> dict:
+                  strain_energy: np.ndarray, final: Optional[np.ndarray] = None,
+                  target_cells: Optional[CellLocator] = None) -> dict:
     """Every per-frame quality measure of a morph.
 
     Parameters
@@ -196,6 +197,8 @@ def frame_metrics(frames: np.ndarray, source: Shape, target: Shape,
         Strain energy of every frame (computed by the dynamics, dimensionless).
     final : (n, dim) float array, optional
         The settled shape the paths run to (the last frame by default).
+    target_cells : CellLocator, optional
+        A locator of ``target``'s cells already built (one is built otherwise).
 
     Returns
     -------
@@ -210,7 +213,7 @@ def frame_metrics(frames: np.ndarray, source: Shape, target: Shape,
     diag = bbox_diagonal(target.points)
     excursion, overshoot = path_deviation(frames, source.points, final, diag)
     cells, kind = cells_of(source)
-    target_cells = CellLocator(target)
+    target_cells = CellLocator(target) if target_cells is None else target_cells
     crossings = np.zeros(len(frames), dtype=np.int64)
     flipped = np.zeros(len(frames), dtype=np.int64)
     dist = np.zeros((len(frames), 2))

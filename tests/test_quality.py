@@ -149,3 +149,106 @@ def test_morph_metrics_hold_every_measure(contour_pair, surface_pair):
         assert m.metrics["folds"] == np.count_nonzero(folding)
         assert len([w for w in caught if w.category is ModalMorphWarning]) == (m.metrics["folds"] > 0)
         assert m.metrics["excursion"][0] < 1e-12 and m.metrics["excursion"][-1] < 1e-12
+
+
+def _brute_vertex_to_cell(query, points, cells, kind):
+    """Distance of every query point to the nearest cell, all (query, cell) pairs evaluated."""
+    from modalmorph.cells import closest_on_segments, closest_on_triangles
+    q = query.T[:, :, None]                                       # (dim, p, 1)
+    corner = [points[cells[:, k]].T[:, None, :] for k in range(cells.shape[1])]   # (dim, 1, c)
+    on = closest_on_segments(q, *corner) if kind == "segments" else closest_on_triangles(q, *corner)
+    return np.sqrt(np.sum((on - q) ** 2, axis=0)).min(axis=1)
+
+
+def _reference_metrics(frames, source, target, sample):
+    """frame_metrics' distances, crossings and flips by a straightforward loop over the frames."""
+    from modalmorph.cells import cells_of
+    cells, kind = cells_of(source)
+    tcells, tkind = cells_of(target)
+    out = {key: [] for key in ("mean_distance", "hausdorff", "self_intersections", "flipped_triangles")}
+    diag = np.linalg.norm(target.points.max(axis=0) - target.points.min(axis=0))
+    for f, x in enumerate(frames):
+        last = f == len(frames) - 1
+        own = np.arange(len(x)) if last or len(x) <= sample else \
+            np.linspace(0, len(x) - 1, sample).round().astype(int)
+        theirs = np.arange(target.n) if last or target.n <= sample else \
+            np.linspace(0, target.n - 1, sample).round().astype(int)
+        d1 = _brute_vertex_to_cell(x[own], target.points, tcells, tkind)
+        d2 = _brute_vertex_to_cell(target.points[theirs], x, cells, kind)
+        out["mean_distance"].append(0.5 * (d1.mean() + d2.mean()) / diag)
+        out["hausdorff"].append(max(d1.max(), d2.max()) / diag)
+        out["self_intersections"].append(_brute_crossings(x, cells) if kind == "segments" else 0)
+        if kind == "triangles":
+            def normals(y):
+                return np.array([np.cross(y[b] - y[a], y[c] - y[a]) for a, b, c in cells])
+            n0, n1 = normals(source.points), normals(x)
+            out["flipped_triangles"].append(sum(1 for u, v in zip(n0, n1) if u @ u > 0 and u @ v <= 0))
+        else:
+            out["flipped_triangles"].append(0)
+    return out
+
+
+def _perturbed_frames(source, target, rng, count):
+    """A straight morph source -> target's nearest points, with noise and a few vertices thrown
+    across the shape (so that frames fold)."""
+    from scipy.spatial import cKDTree
+    final = target.points[cKDTree(target.points).query(source.points)[1]]
+    s = np.linspace(0, 1, count)[:, None, None]
+    frames = source.points[None] + s * (final - source.points)[None]
+    frames = frames + rng.normal(scale=0.02, size=frames.shape) * np.ptp(source.points)
+    throw = rng.random(frames.shape[:2]) < 0.03
+    frames[throw] = -frames[throw]
+    return frames
+
+
+@settings(max_examples=12, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), limit=st.sampled_from([50, 700, 60_000]),
+       sample=st.sampled_from([7, 20_000]))
+def test_frame_metrics_equal_a_per_frame_reference(seed, dim, limit, sample):
+    """The vectorised metrics (every frame at once, or in groups of frames; sampled distances) are
+    those of a loop over the frames with every (vertex, cell) pair and segment pair evaluated."""
+    from modalmorph import synthetic
+    from modalmorph.dynamics import quality
+    rng = np.random.default_rng(seed)
+    pair = (synthetic.contour_pair(int(rng.integers(20, 70)), int(rng.integers(20, 70)), seed=seed)
+            if dim == 2 else synthetic.surface_pair(int(rng.integers(30, 90)), int(rng.integers(30, 90)), seed=seed))
+    frames = _perturbed_frames(pair.source, pair.target, rng, int(rng.integers(2, 9)))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(quality, "STACK_LIMIT", limit)
+        patch.setattr(quality, "DISTANCE_SAMPLE", sample)
+        got = frame_metrics(frames, pair.source, pair.target, np.zeros(len(frames)))
+    want = _reference_metrics(frames, pair.source, pair.target, sample)
+    for key in ("self_intersections", "flipped_triangles"):
+        assert got[key].tolist() == want[key], key
+    for key in ("mean_distance", "hausdorff"):
+        assert np.allclose(got[key], want[key], rtol=1e-12, atol=1e-14), key
+
+
+def test_frame_metrics_of_real_morphs_equal_the_reference(contour_pair, surface_pair):
+    """On morphs of the synthetic pairs (every frame of the default 30), as above."""
+    for pair in (contour_pair, surface_pair):
+        m = mm.morph(pair.source, pair.target)
+        want = _reference_metrics(m.frames, pair.source, pair.target, 20_000)
+        for key in ("self_intersections", "flipped_triangles"):
+            assert m.metrics[key].tolist() == want[key], key
+        for key in ("mean_distance", "hausdorff"):
+            assert np.allclose(m.metrics[key], want[key], rtol=1e-12, atol=1e-14), key
+
+
+def test_frame_counts_equal_one_frame_at_a_time():
+    """frame_self_intersections / frame_flipped_triangles of stacked frames are the single-frame
+    counts of each (the lift keeps frames apart even when they overlap in space)."""
+    from modalmorph.dynamics.quality import frame_flipped_triangles, frame_self_intersections
+    rng = np.random.default_rng(3)
+    base = _ring(80, wobble=0.3)
+    frames = base[None] + rng.normal(scale=0.05, size=(12, 80, 2))
+    frames[5] = frames[5][::-1] * [1, -1]
+    counts = frame_self_intersections(frames, _closed(80))
+    assert counts.tolist() == [self_intersections(x, _closed(80)) for x in frames]
+    assert counts.sum() > 0
+    pts3 = rng.normal(size=(40, 3))
+    tris = rng.integers(0, 40, size=(60, 3))
+    frames3 = pts3[None] + rng.normal(scale=0.3, size=(7, 40, 3))
+    flips = frame_flipped_triangles(frames3, pts3, tris)
+    assert flips.tolist() == [flipped_triangles(x, pts3, tris) for x in frames3]
+    assert flips.sum() > 0

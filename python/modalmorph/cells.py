@@ -28,6 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import ModalMorphError
+from .geometry import query_workers
 from .shape import Shape
 
 #: Nearest centroids tried first per query and radius group, and of those evaluated before the
@@ -77,10 +78,21 @@ class CellLocator:
     def __init__(self, shape: Union[Shape, np.ndarray]) -> None:
         if not isinstance(shape, Shape):
             shape = Shape(np.asarray(shape, dtype=np.float64))
-        self.points = np.asarray(shape.points, dtype=np.float64)
+        self._build(shape.points, *cells_of(shape))
+
+    @classmethod
+    def on_cells(cls, points: np.ndarray, cells: np.ndarray, kind: str) -> "CellLocator":
+        """A locator of given cells (as :func:`cells_of` returns them) on ``points`` (n, dim),
+        any dim: the cells of many shapes of one topology are built without a Shape each."""
+        locator = cls.__new__(cls)
+        locator._build(points, np.asarray(cells, dtype=np.int64), kind)
+        return locator
+
+    def _build(self, points: np.ndarray, cells: np.ndarray, kind: str) -> None:
+        self.points = np.asarray(points, dtype=np.float64)
         if self.points.ndim != 2 or self.points.shape[0] == 0:
             raise ModalMorphError("closest points need a shape with at least one point")
-        self.cells, self.kind = cells_of(shape)
+        self.cells, self.kind = cells, kind
         if self.kind == "vertices":
             self._tree = cKDTree(self.points)
             return
@@ -142,7 +154,7 @@ class CellLocator:
         for g, (members, tree, r) in enumerate(self._groups):
             todo = np.arange(p)
             if g > 0:
-                todo = todo[tree.query(q, workers=-1)[0] - r < best_d]
+                todo = todo[tree.query(q, workers=query_workers(p))[0] - r < best_d]
             if not todo.size:
                 continue
             k = min(FIRST_CANDIDATES, len(members))
@@ -171,7 +183,7 @@ class CellLocator:
         ``skip``: the nearest ``skip`` were evaluated before.  The other cells are evaluated only
         when their own bound (centroid distance - radius) can beat the best.
         """
-        dk, ik = tree.query(q[todo], k=k, workers=-1)
+        dk, ik = tree.query(q[todo], k=k, workers=query_workers(len(todo)))
         dk, ik = dk.reshape(len(todo), k), ik.reshape(len(todo), k)
         cand = members[ik]                                             # (t, k) cell indices
         dist = np.full((len(todo), k), np.inf)

@@ -95,6 +95,18 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
     return Similarity(rotation=R, scale=scale, translation=cy - scale * cx @ R.T)
 
 
+#: Fewest queries for which a k-d tree query runs on every core: scipy starts its threads on every
+#: call, which costs more than a few thousand queries take on one (measured: 1,000 queries of 16
+#: neighbours among 200 points, 2.0 ms on one thread, 2.4 ms with workers=-1 on 2 cores).
+PARALLEL_QUERIES = 4096
+
+
+def query_workers(count: int) -> int:
+    """``workers`` argument of a k-d tree query of ``count`` points: all cores (-1) for large
+    queries, one thread otherwise (same results either way)."""
+    return -1 if count >= PARALLEL_QUERIES else 1
+
+
 def point_tree(points: np.ndarray) -> cKDTree:
     """A k-d tree for nearest-point queries on surface samples.
 
@@ -107,8 +119,8 @@ def point_tree(points: np.ndarray) -> cKDTree:
 def symmetric_distances(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = None) -> tuple[float, float]:
     """Mean symmetric nearest-point distance and Hausdorff distance between two point sets."""
     tree_b = point_tree(b) if tree_b is None else tree_b
-    dab, _ = tree_b.query(a, workers=-1)
-    dba, _ = point_tree(a).query(b, workers=-1)
+    dab, _ = tree_b.query(a, workers=query_workers(len(a)))
+    dba, _ = point_tree(a).query(b, workers=query_workers(len(b)))
     mean = 0.5 * (float(dab.mean()) + float(dba.mean()))
     return mean, max(float(dab.max()), float(dba.max()))
 
@@ -116,4 +128,4 @@ def symmetric_distances(a: np.ndarray, b: np.ndarray, tree_b: cKDTree | None = N
 def nearest_distances(points: np.ndarray, target: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
     """Distance from each point to the nearest target point, in the points' unit."""
     tree = point_tree(target) if tree is None else tree
-    return tree.query(points, workers=-1)[0]
+    return tree.query(points, workers=query_workers(len(points)))[0]

@@ -21,7 +21,7 @@ from scipy.spatial.distance import cdist
 
 from ..fem.modes import Modes
 from ..fem.reduced import farthest_point_sample, interpolate
-from ..geometry import Similarity, fit_similarity
+from ..geometry import Similarity, fit_similarity, query_workers
 
 #: Weight of the uniform outlier component in the mixture (CPD's w).  0.1 lets a tenth of the
 #: target be unexplained (a missing base, a part cut off by the field of view) without dragging
@@ -105,7 +105,7 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
         e = cdist(Z, Y, "sqeuclidean") / sigma2
         idx = None
     else:
-        d, idx = cKDTree(Y).query(Z, k=int(k), workers=-1)
+        d, idx = cKDTree(Y).query(Z, k=int(k), workers=query_workers(len(Z)))
         idx = idx.reshape(Z.shape[0], -1)
         e = (d * d).reshape(idx.shape) / sigma2
     e *= -0.5

@@ -19,6 +19,7 @@ target's bounding-box diagonal, so every distance here is dimensionless.
 """
 from __future__ import annotations
 
+import math
 import warnings
 from typing import Optional
 
@@ -34,6 +35,10 @@ from ..shape import Shape
 #: sample; the final frame is always measured on every vertex): the per-frame distances of a
 #: 100,000-vertex surface would otherwise take seconds per frame.
 DISTANCE_SAMPLE = 20_000
+
+#: Vertices, cells or target vertices per frame times frames measured in one vectorised pass
+#: (see :func:`_frame_groups`): every frame of a paper-size morph at once.
+STACK_LIMIT = 60_000
 
 
 def path_deviation(frames: np.ndarray, source: np.ndarray, final: Optional[np.ndarray] = None,
@@ -84,20 +89,53 @@ def self_intersections(points: np.ndarray, segments: np.ndarray) -> int:
     (a k-d tree on the midpoints, grouped by half-length so a few long segments do not widen every
     search), then an exact orientation test: O(m log m) for a contour of even spacing.
     """
-    points = np.asarray(points, dtype=np.float64)
+    return int(frame_self_intersections(np.asarray(points, dtype=np.float64)[None], segments)[0])
+
+
+def frame_self_intersections(frames: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """:func:`self_intersections` of every frame (F, n, 2) of one contour's segments (m, 2), as an
+    (F,) int array, in one pass: the frames' midpoints are lifted apart on a third axis
+    (:func:`_lift`), so one k-d tree search finds every frame's candidate pairs and no pair of two
+    frames."""
+    frames = np.asarray(frames, dtype=np.float64)
     segments = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
-    if len(segments) < 2:
-        return 0
-    a, b = points[segments[:, 0]], points[segments[:, 1]]
+    count, m = len(frames), len(segments)
+    if m < 2 or not count:
+        return np.zeros(count, dtype=np.int64)
+    a = frames[:, segments[:, 0]].reshape(-1, 2)                       # (F m, 2), frame-major
+    b = frames[:, segments[:, 1]].reshape(-1, 2)
     mid, half = 0.5 * (a + b), 0.5 * np.linalg.norm(b - a, axis=1)
+    if count > 1:
+        mid = _lift(mid, np.repeat(np.arange(count), m), _extent(frames))
     pairs = _near_pairs(mid, half)
     if not len(pairs):
-        return 0
+        return np.zeros(count, dtype=np.int64)
     i, j = pairs[:, 0], pairs[:, 1]
-    shared = ((segments[i, 0] == segments[j, 0]) | (segments[i, 0] == segments[j, 1])
-              | (segments[i, 1] == segments[j, 0]) | (segments[i, 1] == segments[j, 1]))
+    si, sj = segments[i % m], segments[j % m]
+    shared = ((si[:, 0] == sj[:, 0]) | (si[:, 0] == sj[:, 1])
+              | (si[:, 1] == sj[:, 0]) | (si[:, 1] == sj[:, 1]))
     i, j = i[~shared], j[~shared]
-    return int(np.count_nonzero(_segments_meet(a[i], b[i], a[j], b[j])))
+    meet = _segments_meet(a[i], b[i], a[j], b[j])
+    return np.bincount(i[meet] // m, minlength=count).astype(np.int64)
+
+
+def _extent(*point_sets: np.ndarray) -> float:
+    """Diagonal of the bounding box of every point of the given (..., dim) arrays."""
+    flat = [np.asarray(p, dtype=np.float64).reshape(-1, p.shape[-1]) for p in point_sets]
+    lo = np.min([f.min(axis=0) for f in flat], axis=0)
+    hi = np.max([f.max(axis=0) for f in flat], axis=0)
+    return float(np.linalg.norm(hi - lo))
+
+
+def _lift(points: np.ndarray, level: np.ndarray, extent: float) -> np.ndarray:
+    """Points (p, dim) with an extra last coordinate ``level * L`` (p,), L the power of 2 at least
+    twice ``extent``: points of one level keep their coordinates and distances exactly (their
+    extra coordinates are equal multiples of a power of 2, and so are their cells' centroids), and
+    any two of different levels are more than ``extent`` apart, farther than any two points of
+    one level (all within ``extent``)."""
+    _, exponent = math.frexp(extent)
+    lift = math.ldexp(1.0, exponent + 1)
+    return np.column_stack([points, level * lift])
 
 
 def _near_pairs(mid: np.ndarray, half: np.ndarray) -> np.ndarray:
@@ -139,17 +177,24 @@ def _segments_meet(a, b, c, d) -> np.ndarray:
 def flipped_triangles(points: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> int:
     """Triangles whose normal at ``points`` points against (or is zero compared with) the
     normal at ``source`` (3D; both (n, 3), the triangles (t, 3) vertex indices)."""
+    return int(frame_flipped_triangles(np.asarray(points, dtype=np.float64)[None], source, triangles)[0])
+
+
+def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """:func:`flipped_triangles` of every frame (F, n, 3), an (F,) int array."""
     triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
+    frames = np.asarray(frames, dtype=np.float64)
     if not len(triangles):
-        return 0
+        return np.zeros(len(frames), dtype=np.int64)
 
-    def normals(x):
-        x = np.asarray(x, dtype=np.float64)
-        return np.cross(x[triangles[:, 1]] - x[triangles[:, 0]], x[triangles[:, 2]] - x[triangles[:, 0]])
+    def normals(x):                                       # (..., n, 3) -> (..., t, 3)
+        a = x[..., triangles[:, 0], :]
+        return np.cross(x[..., triangles[:, 1], :] - a, x[..., triangles[:, 2], :] - a)
 
-    n0 = normals(source)
+    n0 = normals(np.asarray(source, dtype=np.float64))
     ok = np.sum(n0 * n0, axis=1) > 0                     # degenerate in the source: no orientation
-    return int(np.count_nonzero(np.sum(normals(points) * n0, axis=1)[ok] <= 0))
+    facing = np.sum(normals(frames)[:, ok] * n0[ok], axis=2)
+    return np.count_nonzero(facing <= 0, axis=1).astype(np.int64)
 
 
 def cell_distances(points: np.ndarray, target: CellLocator, frame: CellLocator,
@@ -217,21 +262,62 @@ def frame_metrics(frames: np.ndarray, source: Shape, target: Shape,
     crossings = np.zeros(len(frames), dtype=np.int64)
     flipped = np.zeros(len(frames), dtype=np.int64)
     dist = np.zeros((len(frames), 2))
-    for f, x in enumerate(frames):
-        last = f == len(frames) - 1
-        own = _sample(len(x), len(x) if last else DISTANCE_SAMPLE)
-        theirs = _sample(target.n, target.n if last else DISTANCE_SAMPLE)
-        frame_cells = CellLocator(Shape(x, source.lines, source.polys))
-        dist[f] = cell_distances(x[own], target_cells, frame_cells, target.points[theirs])
+    for group in _frame_groups(len(frames), max(len(cells), source.n, target.n)):
+        dist[group] = _group_distances(frames[group], group.stop == len(frames), cells, kind,
+                                       target_cells, target.points)
         if kind == "segments" and source.dim == 2:
-            crossings[f] = self_intersections(x, cells)
+            crossings[group] = frame_self_intersections(frames[group], cells)
         elif kind == "triangles":
-            flipped[f] = flipped_triangles(x, source.points, cells)
+            flipped[group] = frame_flipped_triangles(frames[group], source.points, cells)
     base = self_intersections(source.points, cells) if (kind == "segments" and source.dim == 2) else 0
     folds = int(np.count_nonzero((crossings > base) | (flipped > 0)))
     return dict(mean_distance=dist[:, 0] / diag, hausdorff=dist[:, 1] / diag, excursion=excursion,
                 overshoot=overshoot, self_intersections=crossings, flipped_triangles=flipped,
                 strain_energy=np.asarray(strain_energy, dtype=np.float64), folds=folds)
+
+
+def _frame_groups(count: int, size: int) -> list[slice]:
+    """Consecutive frames measured together: up to :data:`STACK_LIMIT` vertices, cells or target
+    vertices (``size`` per frame) in a group, so its temporary arrays stay small."""
+    per = max(1, STACK_LIMIT // max(size, 1))
+    return [slice(start, min(start + per, count)) for start in range(0, count, per)]
+
+
+def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: str,
+                     target: CellLocator, target_points: np.ndarray) -> np.ndarray:
+    """:func:`cell_distances` (G, 2) of consecutive frames (G, n, dim) of one topology (``cells``
+    of ``kind``, see :func:`modalmorph.cells.cells_of`); ``ends``: the last one is the morph's
+    final frame, measured on every vertex (the others on :data:`DISTANCE_SAMPLE` per direction).
+
+    One query of every frame's vertices on the target's cells, and one of the target's vertices on
+    every frame's cells at once: the frames are lifted apart on an extra axis (:func:`_lift`), one
+    locator holds them all, and each frame's target vertices are lifted with it.
+    """
+    count, n = frames.shape[:2]
+    last = count - 1 if ends else -1
+    own = [_sample(n, n if f == last else DISTANCE_SAMPLE) for f in range(count)]
+    theirs = [_sample(len(target_points), len(target_points) if f == last else DISTANCE_SAMPLE)
+              for f in range(count)]
+    d1 = target.query(np.concatenate([frames[f, i] for f, i in enumerate(own)])).distance
+    queries = np.concatenate([target_points[i] for i in theirs])
+    if count == 1:
+        frame_cells = CellLocator.on_cells(frames[0], cells, kind)
+    else:
+        extent = _extent(frames, target_points)
+        level = np.repeat(np.arange(count), [len(i) for i in theirs])
+        queries = _lift(queries, level, extent)
+        stacked = _lift(frames.reshape(-1, frames.shape[2]), np.repeat(np.arange(count), n), extent)
+        offsets = (np.arange(count) * n)[:, None, None]
+        frame_cells = CellLocator.on_cells(stacked, (cells[None] + offsets).reshape(-1, cells.shape[1]),
+                                           kind)
+    d2 = frame_cells.query(queries).distance
+    out = np.empty((count, 2))
+    s1 = np.cumsum([0] + [len(i) for i in own])
+    s2 = np.cumsum([0] + [len(i) for i in theirs])
+    for f in range(count):
+        a, b = d1[s1[f]:s1[f + 1]], d2[s2[f]:s2[f + 1]]
+        out[f] = 0.5 * (float(a.mean()) + float(b.mean())), max(float(a.max()), float(b.max()))
+    return out
 
 
 def warn_folds(metrics: dict, what: str = "the morph") -> None:

@@ -253,3 +253,13 @@ def test_refined_matching_invariant_to_moving_both_shapes_and_to_the_unit(contou
     assert np.mean(again.target_index == base.target_index) >= 0.98
     size = np.linalg.norm(np.ptp(contour_pair.target.points, axis=0)) * unit
     assert np.median(np.linalg.norm(again.positions - move(base.positions), axis=1)) < 1e-6 * size
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), spread=st.sampled_from([1.0, 30.0, 700.0, 3000.0, 1e5]))
+def test_posterior_exp_is_numpys_exp(seed, spread):
+    """The E-step's exponential (skipping the entries that underflow) is np.exp, bit for bit."""
+    from modalmorph.correspond.refine import EXP_ZERO, _exp
+    x = -np.random.default_rng(seed).exponential(spread, size=(40, 50))
+    x[0, :3] = [EXP_ZERO, np.nextafter(EXP_ZERO, 0), -745.1332]
+    assert np.array_equal(_exp(x), np.exp(x))

@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import orthogonal_procrustes
+from scipy.linalg import svd
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -104,11 +104,13 @@ def aligned(F2: np.ndarray, rotation: np.ndarray, block_maps: list[np.ndarray],
 def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray,
                    runs: list[slice]) -> list[np.ndarray]:
     """Orthogonal Q per block minimising sum over pairs of ||F1_i - F2r_j Q||^2 (Procrustes)."""
-    maps = []
+    # scipy's orthogonal_procrustes(a, b)[0], without its per-call input checks (the same svd).
+    A, B, maps = F2r[j], F1[i], []
     for run in runs:
-        a = F2r[j][:, :, run].reshape(-1, run.stop - run.start)
-        b = F1[i][:, :, run].reshape(-1, run.stop - run.start)
-        maps.append(orthogonal_procrustes(a, b)[0])
+        a = A[:, :, run].reshape(-1, run.stop - run.start)
+        b = B[:, :, run].reshape(-1, run.stop - run.start)
+        u, _, vt = svd((b.T @ a).T, check_finite=False)
+        maps.append(u @ vt)
     return maps
 
 

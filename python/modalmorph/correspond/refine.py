@@ -93,6 +93,17 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
     return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
 
 
+#: Below this exponent exp is exactly 0 in double precision (it is from -745.14 on): numpy's exp
+#: takes a slow path on underflow, which late in the EM is most of the posterior's entries.
+EXP_ZERO = -750.0
+
+
+def _exp(x: np.ndarray) -> np.ndarray:
+    """np.exp(x), the same values, computed only where x >= :data:`EXP_ZERO` (0 elsewhere)."""
+    out = np.zeros_like(x)
+    return np.exp(x, out=out, where=x >= EXP_ZERO)
+
+
 def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int]):
     """Posterior masses of the mixture: exact when ``k`` is None, else truncated to each target
     point's k nearest source points (a k-d tree query, O(n2 k log n1)).
@@ -112,7 +123,7 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
     top = np.max(e, axis=1, keepdims=True)
-    g = np.exp(e - top)
+    g = _exp(e - top)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     # c exp(-top), capped where the outlier alone explains the row (exp would overflow).
     uniform = np.exp(np.minimum(np.log(c) - top, 700.0))

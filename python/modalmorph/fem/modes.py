@@ -358,7 +358,8 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
     N = n * dim
     count = N if count is None else int(min(max(count, 1), N))
     if N <= DENSE_DOF_LIMIT or count > N // 4:
-        values, vecs = eigh(K.toarray(), M.toarray(), subset_by_index=[0, count - 1])
+        subset = None if count == N else [0, count - 1]
+        values, vecs = eigh(K.toarray(), M.toarray(), subset_by_index=subset)
         solver = "dense eigh"
     elif n <= RITZ_NODE_LIMIT:
         values, vecs = _shift_invert(K, M, count)

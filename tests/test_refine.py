@@ -47,6 +47,75 @@ def test_truncated_posterior_equals_the_exact_one_with_every_neighbour():
     np.testing.assert_allclose(exact[1], P.T @ Z, rtol=1e-12)
 
 
+def test_normals_weight_the_posterior_by_the_watson_factor():
+    """P_ij = g_ij f_ij / (sum_i g_ij f_ij + c), f_ij = exp(kappa (|ny_i . nz_j| - 1)): written out,
+    exact and with every neighbour; kappa = 0 is the positions-only posterior."""
+    rng = np.random.default_rng(1)
+    Y, Z = rng.normal(size=(30, 2)), rng.normal(size=(25, 2))
+    NY, NZ = (v / np.linalg.norm(v, axis=1, keepdims=True) for v in (rng.normal(size=(30, 2)),
+                                                                      rng.normal(size=(25, 2))))
+    g = np.exp(-np.sum((Z[:, None] - Y[None]) ** 2, axis=2) / (2 * 0.4))
+    f = np.exp(2.0 * (np.abs(NZ @ NY.T) - 1.0))
+    c = (2 * np.pi * 0.4) * 0.1 / 0.9 * 30 / 25
+    P = g * f / ((g * f).sum(axis=1, keepdims=True) + c)
+    for k in (None, 30):
+        P1, PZ, _, n_p = refine.e_step(Y, Z, 0.4, 0.1, k, (NY, NZ), 2.0)
+        np.testing.assert_allclose(P1, P.sum(axis=0), rtol=1e-12)
+        np.testing.assert_allclose(PZ, P.T @ Z, rtol=1e-12)
+    plain = refine.e_step(Y, Z, 0.4, 0.1, None)
+    for a, b in zip(refine.e_step(Y, Z, 0.4, 0.1, None, (NY, NZ), 0.0), plain):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+    assert not np.allclose(plain[0], P.sum(axis=0), rtol=1e-6)
+
+
+def test_vertex_normals_are_unsigned_and_normal_to_the_shape():
+    """A circle's normals are radial and a sphere's too (up to sign), whichever way each cell is
+    oriented; a point list without cells has none."""
+    from modalmorph.correspond.normals import vertex_normals
+    t = np.linspace(0, 2 * np.pi, 40, endpoint=False)
+    P = np.column_stack([np.cos(t), np.sin(t)])
+    loop = list(range(40)) + [0]
+    n = vertex_normals(Shape(P, lines=[loop]))
+    np.testing.assert_allclose(np.abs(np.sum(n * P, axis=1)), 1.0, atol=2e-3)
+    pytest.importorskip("vtkmodules")
+    from vtkmodules.vtkFiltersSources import vtkSphereSource
+    from modalmorph.io.vtkio import shape_from_polydata
+    src = vtkSphereSource()
+    src.SetThetaResolution(24)
+    src.SetPhiResolution(16)
+    src.Update()
+    S = shape_from_polydata(src.GetOutput())
+    tris = np.asarray(S.triangles())
+    flipped = tris.copy()
+    flipped[::2] = flipped[::2, ::-1]
+    a = vertex_normals(S)
+    b = vertex_normals(Shape(S.points, polys=[list(r) for r in flipped]))
+    radial = S.points / np.linalg.norm(S.points, axis=1, keepdims=True)
+    np.testing.assert_allclose(np.abs(np.sum(a * radial, axis=1)), 1.0, atol=0.02)
+    np.testing.assert_allclose(np.abs(np.sum(a * b, axis=1)), 1.0, atol=1e-9)
+    assert vertex_normals(Shape(P)) is None
+
+
+def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
+    """register_vertices runs the free-mode path and the similarity-first path from the start and
+    returns the one with the smaller final sigma^2 (each path recorded here)."""
+    pair = synthetic.contour_pair(seed=0)
+    runs = []
+    original = refine.register
+
+    def recording(X, Z, Phi, *args, **kwargs):
+        reg = original(X, Z, Phi, *args, **kwargs)
+        runs.append((Phi.shape[2], kwargs.get("neighbours", "fine"), reg.sigma2))
+        return reg
+
+    monkeypatch.setattr(refine, "register", recording)
+    m = mm.match(pair.source, pair.target)
+    coarse = [r for r in runs if r[1] is None]
+    assert [r[0] > 0 for r in coarse] == [True, False, True]
+    chosen = min(coarse[0][2], coarse[2][2])
+    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(chosen) * frame_of(pair.target.points).scale)
+
+
 def test_posterior_survives_a_tiny_variance():
     """sigma^2 = 1e-9: a target point on a source point is explained by it (posterior 1), one 0.2
     away by the outlier component (posterior 0), without overflow or NaN."""
@@ -183,6 +252,15 @@ def test_refined_is_at_least_as_precise_as_rigid_cpd_on_real_shapes(name):
     ok = paper.target_index >= 0
     paper_positions = np.where(ok[:, None], c.target.points[np.maximum(paper.target_index, 0)], np.nan)
     assert refined["correct"] > c.score(paper_positions)["correct"]
+
+
+def test_near_circular_contour_turned_20_degrees_does_not_slide():
+    """Sunnybrook HF slice 3 (CC0, embedded), 96 -> 80 points, bent, warped, turned 20 deg, scale
+    0.85: with the modes free from the start the contour slid round (precision 0.67, open3d's
+    point-to-plane ICP 1.00); the similarity-first path and the normals hold it (measured 0.98)."""
+    c = _case("sunnybrook-hf-s3")
+    score = c.score(mm.match(c.source, c.target).positions)
+    assert score["matched"] == 1.0 and score["precision"] >= 0.95
 
 
 def test_near_symmetric_ventricle_keeps_the_given_orientation():

@@ -37,6 +37,13 @@ NEIGHBOURS = 8
 #: the registration is nearly a similarity; as sigma falls to the residual, the low modes follow
 #: the data and the high ones stay damped.
 STIFFNESS = 30.0
+#: Concentration of the normals' Watson factor exp(kappa (|n_y . n_z| - 1)) in the posterior
+#: (dimensionless; unsigned normals, so inconsistently oriented cells need no repair).  2 halves
+#: the weight of a pair whose surfaces meet at 45 degrees and divides it by 7 at 90 degrees: it
+#: stops a contour from sliding round a bend (Sunnybrook HF slice 7: 0.73 -> 0.89) without
+#: outvoting the positions, since the normals are turned by the similarity only, not by the modal
+#: displacement (5 lost the CAP endocardium ED -> ES: 0.53 -> 0.22; see docs/correspondence.md).
+NORMAL_CONCENTRATION = 2.0
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
@@ -104,9 +111,14 @@ def _exp(x: np.ndarray) -> np.ndarray:
     return np.exp(x, out=out, where=x >= EXP_ZERO)
 
 
-def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int]):
+def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
+           normals: Optional[tuple[np.ndarray, np.ndarray]] = None, kappa: float = 0.0):
     """Posterior masses of the mixture: exact when ``k`` is None, else truncated to each target
     point's k nearest source points (a k-d tree query, O(n2 k log n1)).
+
+    With ``normals`` = (NY (n1, dim), NZ (n2, dim)), unit and unsigned, each Gaussian is weighted
+    by the Watson factor exp(kappa (|ny_i . nz_j| - 1)): a source point whose surface is turned
+    against the target's there explains it less (the M-step is unchanged).
 
     Returns P1 (n1,) = sum_j P_ij, PZ (n1, dim) = sum_j P_ij z_j, sum_ij P_ij |z_j|^2 and
     N_P = sum_ij P_ij.
@@ -115,10 +127,15 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     if k is None or k >= n1:
         e = cdist(Z, Y, "sqeuclidean") / sigma2
         idx = None
+        if normals is not None and kappa > 0:
+            e -= 2.0 * kappa * (np.abs(normals[1] @ normals[0].T) - 1.0)
     else:
         d, idx = cKDTree(Y).query(Z, k=int(k), workers=query_workers(len(Z)))
         idx = idx.reshape(Z.shape[0], -1)
         e = (d * d).reshape(idx.shape) / sigma2
+        if normals is not None and kappa > 0:
+            cos = np.abs(np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
+            e -= 2.0 * kappa * (cos - 1.0)
     e *= -0.5
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
@@ -168,7 +185,9 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
              sigma2: float, weights: Optional[np.ndarray] = None, outlier: float = OUTLIER,
              neighbours: Optional[int] = NEIGHBOURS,
              stiffness: float = STIFFNESS, iterations: int = MAX_ITERATIONS,
-             tolerance: float = TOLERANCE) -> Registration:
+             tolerance: float = TOLERANCE,
+             normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
+             kappa: float = NORMAL_CONCENTRATION) -> Registration:
     """EM registration of source points X onto target points Z.
 
     Parameters
@@ -192,6 +211,11 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         See :data:`OUTLIER`, :data:`NEIGHBOURS` (None: exact posterior), :data:`STIFFNESS`.
     iterations, tolerance : int, float
         Most EM iterations; stop once sigma^2 changes by less than ``tolerance`` of itself.
+    normals : tuple of (n1, dim) and (n2, dim) arrays, or None
+        Unsigned unit normals at X and Z (:mod:`modalmorph.correspond.normals`); the source's
+        turn with the fitted rotation.  None: positions only.
+    kappa : float
+        See :data:`NORMAL_CONCENTRATION`.
 
     Returns
     -------
@@ -204,7 +228,8 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     Y = sim.apply(X + Phi @ w)
     iteration = 0
     for iteration in range(1, iterations + 1):
-        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours)
+        turned = None if normals is None else (normals[0] @ sim.rotation.T, normals[1])
+        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, turned, kappa)
         if n_p <= 1e-12:
             break
         sim = m_step_similarity(X + Phi @ w, P1, PZ)
@@ -256,26 +281,43 @@ def spread_variance(Y: np.ndarray, Z: np.ndarray) -> float:
 
 
 def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
-                      start: Similarity, **options) -> Registration:
+                      start: Similarity, normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
+                      **options) -> Registration:
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
     Started from ``start`` (the similarity fitted to the modal matches: the orientation the modal
     stage settled on) with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the modal
-    start sets the basin and the data the rest.  Coarse to fine: the EM runs with the exact
+    start sets the basin and the data the rest.  Two paths leave the start: the modes free from
+    the first step, and the similarity settled first with the modes released from its end; the
+    one with the smaller final sigma^2 is kept.  Coarse to fine: the EM runs with the exact
     posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
-    returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``options`` are those of
-    :func:`register`.
+    returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``normals``: unsigned
+    unit normals of V1 and V2 (each (n, dim)) or None; ``options`` are those of :func:`register`.
     """
     c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
     X, Z = V1[c1], V2[c2]
-    reg = register(X, Z, Phi[c1], lam, start, spread_variance(start.apply(X), Z),
-                   **dict(options, neighbours=None))
+    pick = (lambda a, b: None) if normals is None else (lambda a, b: (normals[0][a], normals[1][b]))
+    coarse = dict(options, neighbours=None, normals=pick(c1, c2))
+    sigma2 = spread_variance(start.apply(X), Z)
+    # Two EM paths from the modal start: the modes free from the first step, and the similarity
+    # settled first (the modes then released from its basin).  Free modes let a near-circular
+    # contour slide round before the rotation has settled (Sunnybrook HF slice 3: 0.67, staged
+    # 0.98); a similarity alone can lock into the wrong spin of a twisted ventricle (CAP ED -> ES:
+    # staged 0.23, free 0.53).  Both are local optima of one model, so the better fit, the smaller
+    # final sigma^2, is kept (on the small bench cases it kept the more precise path wherever the
+    # two differed by more than 0.02).
+    direct = register(X, Z, Phi[c1], lam, start, sigma2, **coarse)
+    pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **coarse)
+    staged = register(X, Z, Phi[c1], lam, pre.similarity, pre.sigma2, **coarse)
+    reg = direct if direct.sigma2 <= staged.sigma2 else staged
+    reg = replace(reg, iterations=direct.iterations + pre.iterations + staged.iterations)
     iterations = reg.iterations
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
         f1, f2 = _samples(V1, FIT_POINTS), _samples(V2, FIT_POINTS)
-        reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights, **options)
+        reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
+                       **dict(options, normals=pick(f1, f2)))
         iterations += reg.iterations
     return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights), iterations=iterations)
 

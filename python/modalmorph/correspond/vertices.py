@@ -16,6 +16,7 @@ from ..cells import closest_points
 from ..fem.modes import Modes
 from ..geometry import Frame, fit_similarity, frame_of, point_tree
 from ..shape import Shape
+from .normals import vertex_normals
 from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 
 
@@ -69,7 +70,8 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     rows = np.flatnonzero(node_index >= 0)
     start = fit_similarity(V1[rows], V2[node_index[rows]])
-    reg = register_vertices(V1, V2, Phi, lam, start)
+    n1, n2 = vertex_normals(source), vertex_normals(target)
+    reg = register_vertices(V1, V2, Phi, lam, start, None if n1 is None or n2 is None else (n1, n2))
     close = closest_points(Shape(V2, target.lines, target.polys), reg.positions)
     confidence = reg.confidence(close.points)
     positions = frame2.undo(close.points)

@@ -96,6 +96,41 @@ def test_vertex_normals_are_unsigned_and_normal_to_the_shape():
     assert vertex_normals(Shape(P)) is None
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
+    """fit_similarity(prior=(R0, k)): k = 0 is the plain fit, a huge k returns R0, and between
+    them the angle to R0 falls as k grows; centroids and scale stay those of the pairs."""
+    rng = np.random.default_rng(3)
+    x = rng.normal(size=(50, dim))
+    axis = np.array([0.0, 0.0, 1.0]) if dim == 2 else np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+    turn = Rotation.from_rotvec(np.deg2rad(30) * axis).as_matrix()[:dim, :dim]
+    y = 1.7 * x @ turn.T + 0.4
+    plain = fit_similarity(x, y)
+    np.testing.assert_allclose(fit_similarity(x, y, prior=(np.eye(dim), 0.0)).rotation, plain.rotation)
+    np.testing.assert_allclose(plain.rotation, turn, atol=1e-9)
+    angles = [matching.rotation_angle(fit_similarity(x, y, prior=(np.eye(dim), k)).rotation)
+              for k in (1.0, 30.0, 300.0, 1e9)]
+    assert 30.0 > angles[0] > angles[1] > angles[2] > angles[3] and angles[3] < 1e-3
+
+
+def test_real_slices_keep_their_scanner_orientation():
+    """Sunnybrook HF (CC0, embedded) ED -> ES slices 1 and 4 at full resolution, one scanner
+    frame: the matched positions' rotation stays small (the similarity-first path alone turned
+    them by 40 and 29 degrees before its rotation prior; measured now 6 and 12)."""
+    from importlib import resources
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
+    pytest.importorskip("vtkmodules")
+    base = resources.files("modalmorph") / "data" / "sunnybrook" / "SC-HF-I-07" / "2d"
+    for i in (1, 4):
+        shapes = []
+        for phase in ("ED", "ES"):
+            with resources.as_file(base / f"slice{i:02d}_{phase}.vtp") as p:
+                shapes.append(shape_from_polydata(read_polydata(p), dim=2))
+        m = mm.match(*shapes)
+        turned = matching.rotation_angle(fit_similarity(shapes[0].points, m.positions).rotation)
+        assert turned < 15.0, (i, turned)
+
+
 def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     """register_vertices runs the free-mode path and the similarity-first path from the start and
     returns the one with the smaller final sigma^2 (each path recorded here)."""

@@ -58,11 +58,15 @@ class Similarity:
 
 
 def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
-                   weights: np.ndarray | None = None) -> Similarity:
+                   weights: np.ndarray | None = None,
+                   prior: tuple[np.ndarray, float] | None = None) -> Similarity:
     """Least-squares similarity (Horn's closed form; Umeyama's scale) taking x onto y.
 
     ``weights`` (m,), non-negative, weight each pair's squared residual (the EM refinement passes
-    its posterior masses); None weighs every pair equally.  3D uses
+    its posterior masses); None weighs every pair equally.  ``prior`` = (R0, k), k >= 0: the
+    rotation maximises tr(R^T (C + k R0)) instead of tr(R^T C), C the weighted cross-covariance
+    of the centred pairs (a matrix von Mises-Fisher prior of concentration k about R0, in the
+    units of C); centroids and scale are those of the pairs alone.  3D uses
     :meth:`scipy.spatial.transform.Rotation.align_vectors`; 2D the closed-form angle
     (align_vectors on a plane could return a reflection as a 3D turn-over).
     """
@@ -81,12 +85,21 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
         wa = w[:, None]
     a, b = x - cx, y - cy
     aw = a if wa is None else wa * a
+    # The prior enters as d extra pairs (e_k -> R0 e_k) of weight k: sum_k k (R e_k).(R0 e_k) =
+    # k tr(R^T R0).
+    pa, pb, pw = a, b, weights
+    if prior is not None and prior[1] > 0:
+        d = x.shape[1]
+        pw = np.concatenate([np.ones(len(a)) if weights is None else np.asarray(weights, float),
+                             np.full(d, float(prior[1]))])
+        pa, pb = np.vstack([a, np.eye(d)]), np.vstack([b, np.asarray(prior[0]).T])
     if x.shape[1] == 2:
-        angle = np.arctan2(np.sum(aw[:, 0] * b[:, 1] - aw[:, 1] * b[:, 0]), np.sum(aw * b))
+        paw = pa if pw is None else pw[:, None] * pa
+        angle = np.arctan2(np.sum(paw[:, 0] * pb[:, 1] - paw[:, 1] * pb[:, 0]), np.sum(paw * pb))
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
     else:
-        R = Rotation.align_vectors(b, a, weights=weights)[0].as_matrix()
+        R = Rotation.align_vectors(pb, pa, weights=pw)[0].as_matrix()
     ra = aw @ R.T
     denom = float(np.sum(aw * a))
     scale = float(np.sum(ra * b) / denom) if with_scale and denom > 0 else 1.0

@@ -44,6 +44,14 @@ STIFFNESS = 30.0
 #: outvoting the positions, since the normals are turned by the similarity only, not by the modal
 #: displacement (5 lost the CAP endocardium ED -> ES: 0.53 -> 0.22; see docs/correspondence.md).
 NORMAL_CONCENTRATION = 2.0
+#: Concentration rho of the rotation prior of the similarity-first path, log p(R) = rho N_P
+#: tr(R^T R_start).  Against the data's (s / sigma^2) tr(R^T C) it weighs rho sigma^2 / s^2 of a
+#: well-posed shape's rotational information: it holds the start while sigma is large and fades
+#: as the fit sharpens, so it only decides a spin the data leave open.  Without it the
+#: similarity-only EM turned real ED -> ES slices (Sunnybrook HF slices 1 and 4, one scanner
+#: frame) by 40 and 29 degrees, and the released modes kept the turn; 10 keeps them at 6 and 12
+#: (as the free-mode path) and the turned bench contours at 0.93-0.97; 1 is too weak (26 and 20).
+SPIN_PRIOR = 10.0
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
@@ -157,11 +165,14 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     return P1, PZ, pzz, float(rows.sum())
 
 
-def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray) -> Similarity:
+def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray,
+                      prior: Optional[tuple[np.ndarray, float]] = None) -> Similarity:
     """s, R, t minimising sum_i P1_i |zhat_i - (s R u_i + t)|^2, zhat_i = PZ_i / P1_i (weighted
-    Horn / Umeyama): the similarity part of the M-step for the deformed source U = X + Phi w."""
+    Horn / Umeyama): the similarity part of the M-step for the deformed source U = X + Phi w.
+    ``prior`` = (R0, k): the rotation's von Mises-Fisher prior (see
+    :func:`modalmorph.geometry.fit_similarity`; k in the units of sum P1 |u|^2)."""
     live = P1 > 1e-12 * max(float(P1.max()), 1e-300)
-    return fit_similarity(U[live], PZ[live] / P1[live, None], weights=P1[live])
+    return fit_similarity(U[live], PZ[live] / P1[live, None], weights=P1[live], prior=prior)
 
 
 def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarity, P1: np.ndarray,
@@ -187,7 +198,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
              stiffness: float = STIFFNESS, iterations: int = MAX_ITERATIONS,
              tolerance: float = TOLERANCE,
              normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
-             kappa: float = NORMAL_CONCENTRATION) -> Registration:
+             kappa: float = NORMAL_CONCENTRATION, spin: float = 0.0) -> Registration:
     """EM registration of source points X onto target points Z.
 
     Parameters
@@ -216,6 +227,10 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         turn with the fitted rotation.  None: positions only.
     kappa : float
         See :data:`NORMAL_CONCENTRATION`.
+    spin : float
+        Concentration rho >= 0 of a von Mises-Fisher prior on the rotation about the start's,
+        log p(R) = rho N_P tr(R^T R_start) (dimensionless per unit posterior mass; 0: none; see
+        :data:`SPIN_PRIOR`).
 
     Returns
     -------
@@ -232,7 +247,10 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, turned, kappa)
         if n_p <= 1e-12:
             break
-        sim = m_step_similarity(X + Phi @ w, P1, PZ)
+        # The prior log p(R) = spin N_P tr(R^T R0) against the data term's (s / sigma^2) tr(R^T C):
+        # in C's units its concentration is spin N_P sigma^2 / s.
+        prior = None if spin <= 0 else (start.rotation, spin * n_p * sigma2 / sim.scale)
+        sim = m_step_similarity(X + Phi @ w, P1, PZ, prior)
         if w.size:
             w = m_step_modes(X, Phi, lam, sim, P1, PZ, sigma2, n_p, stiffness)
         Y = sim.apply(X + Phi @ w)
@@ -309,7 +327,7 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     # final sigma^2, is kept (on the small bench cases it kept the more precise path wherever the
     # two differed by more than 0.02).
     direct = register(X, Z, Phi[c1], lam, start, sigma2, **coarse)
-    pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **coarse)
+    pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **dict(coarse, spin=SPIN_PRIOR))
     staged = register(X, Z, Phi[c1], lam, pre.similarity, pre.sigma2, **coarse)
     reg = direct if direct.sigma2 <= staged.sigma2 else staged
     reg = replace(reg, iterations=direct.iterations + pre.iterations + staged.iterations)

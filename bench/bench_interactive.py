@@ -5,7 +5,12 @@
 For each case and element: the whole in-process ``modalmorph.morph`` (default options) and its
 stages (``Morph.timings``), against one bare ``scipy.linalg.eigh(K, M)`` of the source model's
 matrices (``bench_core.bare_eigensolve``), each the minimum of N runs (the machine is shared: the
-minimum is the least disturbed).  "ratio" = morph / bare solve.
+minimum is the least disturbed).  "ratio" = morph / bare solve; "cpu s" the least process time of
+a morph (single-threaded BLAS: near the idle wall time even on a loaded machine).
+
+Cases: synthetic pairs, and issue 9's paper-size real ones from ``bench/cases.py``: the Sunnybrook
+32 -> 28 contour and the CAP 120 -> 108 endocardium (CAP's data is read from ``../shared/data``,
+never copied here; the case is skipped, with a note, when it is absent; building it needs VTK).
 """
 from __future__ import annotations
 
@@ -24,11 +29,27 @@ from modalmorph import synthetic  # noqa: E402
 from bench_core import bare_eigensolve  # noqa: E402
 from test_transitions import dimpled_pair  # noqa: E402
 
-STAGES = ("model", "modes", "matching", "dynamics")
+STAGES = ("model", "modes", "matching", "dynamics", "metrics")
+
+
+#: Real paper-size cases of bench/cases.py (issue 9).
+REAL_CASES = ("sunnybrook-hf-s3-paper", "cap-endo-paper")
+
+
+def real_cases():
+    from cases import CaseUnavailable, case
+    for name in REAL_CASES:
+        try:
+            c = case(name)
+        except (CaseUnavailable, ImportError) as e:
+            print(f"skipped {name}: {e}", file=sys.stderr)
+            continue
+        yield name, c.source, c.target
 
 
 def cases():
     yield "dimpled limacon", *dimpled_pair()
+    yield from real_cases()
     c = synthetic.contour_pair(60, 48, seed=1)
     yield "synthetic contour", c.source, c.target
     c = synthetic.contour_pair(200, 170, seed=1)
@@ -44,22 +65,23 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
     print("| case | nodes | element | " + " | ".join(f"{s} s" for s in STAGES)
-          + " | morph s | bare eigh s | ratio | frames | < 0.1 s |")
-    print("|---|---|---|" + "---|" * (len(STAGES) + 5))
+          + " | morph s | cpu s | bare eigh s | ratio | frames | < 0.1 s |")
+    print("|---|---|---|" + "---|" * (len(STAGES) + 6))
     for name, S, T in cases():
         for element in ("sclaroff", "axial"):
             mm.morph(S, T, element=element)                      # warm caches and imports
-            best, stages = float("inf"), {}
+            best, cpu, stages = float("inf"), float("inf"), {}
             for _ in range(args.repeat):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 m = mm.morph(S, T, element=element)
                 seconds = time.perf_counter() - t0
+                cpu = min(cpu, time.process_time() - c0)
                 if seconds < best:
                     best, stages = seconds, m.timings
             bare = min(bare_eigensolve(S, element)[0] for _ in range(args.repeat))
             print(f"| {name} | {S.n}/{T.n} | {element} | "
                   + " | ".join(f"{stages.get(s, 0.0):.4f}" for s in STAGES)
-                  + f" | {best:.4f} | {bare:.4f} | {best / bare:.1f} | {len(m.times)} | "
+                  + f" | {best:.4f} | {cpu:.4f} | {bare:.4f} | {best / bare:.1f} | {len(m.times)} | "
                   f"{'yes' if best < 0.1 else 'no'} |", flush=True)
 
 

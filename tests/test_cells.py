@@ -172,3 +172,32 @@ def test_large_queries_match_a_sample_of_brute_force():
 def test_bad_query_shape():
     with pytest.raises(ValueError, match=r"\(p, 3\)"):
         closest_points(np.eye(3) + 1, np.zeros((4, 2)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), shapes=st.integers(1, 5),
+       spread=st.floats(0.0, 1.5), block=st.sampled_from([7, 1_000_000]))
+def test_small_cell_distances_equal_the_locator_and_brute_force(seed, dim, shapes, spread, block):
+    """Bounded all-pairs distances of several shapes of one topology (random soups and rings,
+    queries in any order, blocks of any size) are the locator's exactly and brute force's."""
+    from modalmorph import cells as C
+    rng = np.random.default_rng(seed)
+    base = _soup(rng, int(rng.integers(1, 40)), spread)
+    if dim == 2:
+        n = int(rng.integers(3, 40))
+        base = Shape(rng.normal(size=(n, 2)), lines=(np.append(np.arange(n), 0),))
+    cells, kind = cells_of(base)
+    frames = base.points[None] + rng.normal(scale=0.3, size=(shapes,) + base.points.shape)
+    query = rng.normal(scale=2.0, size=(int(rng.integers(1, 80)), dim))
+    which = rng.integers(0, shapes, size=len(query))
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(C, "PAIR_BLOCK", block)
+        got = C.small_cell_distances(frames, cells, kind, query, which)
+    for f in range(shapes):
+        mine = which == f
+        if not mine.any():
+            continue
+        locator = CellLocator.on_cells(frames[f], cells, kind)
+        assert np.array_equal(got[mine], locator.query(query[mine]).distance)
+        shape = Shape(frames[f], base.lines, base.polys)
+        assert np.allclose(got[mine], _brute(shape, query[mine]), rtol=1e-9, atol=1e-12)

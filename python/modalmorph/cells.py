@@ -22,10 +22,11 @@ The result is exact (to rounding).
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Union
+from typing import NamedTuple, Optional, Union
 
 import numpy as np
 from scipy.spatial import cKDTree
+from scipy.spatial.distance import cdist
 
 from .errors import ModalMorphError
 from .geometry import query_workers
@@ -37,6 +38,10 @@ FIRST_CANDIDATES = 16
 SEED = 4
 #: Queries per vectorised block (bounds the temporary arrays to tens of megabytes).
 BLOCK = 16384
+#: Most cells of a shape measured by :func:`small_cell_distances` (bounds on every query-cell
+#: pair) instead of a :class:`CellLocator`, and the pairs bounded at once.
+SMALL_CELLS = 1024
+PAIR_BLOCK = 1_000_000
 
 
 class Closest(NamedTuple):
@@ -206,18 +211,12 @@ class CellLocator:
 
     def _closest(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Closest points (m, dim) of q (m, dim) on the cells ``cell`` (m,)."""
-        a, ab = self._a[:, cell], self._ab[:, cell]
-        if self.kind == "segments":
-            t = _segment_parameter(q.T - a, ab, self._gram[0][cell])
-            return (a + t * ab).T
-        ac = self._ac[:, cell]
-        v, w = _triangle_parameters(q.T - a, ab, ac, *(g[cell] for g in self._gram))
-        return (a + v * ab + w * ac).T
+        ac = None if self.kind == "segments" else self._ac[:, cell]
+        return _closest_on(q, self._a[:, cell], self._ab[:, cell], ac, tuple(g[cell] for g in self._gram))
 
     def _distance(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Distances (m,) of q (m, dim) to the cells ``cell`` (m,)."""
-        gap = self._closest(q, cell) - q
-        return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+        return _gap_length(self._closest(q, cell) - q)
 
     def weights(self, points: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Barycentric weights (p, 2|3) of points lying on the given cells (rows of :attr:`cells`).
@@ -235,6 +234,86 @@ class CellLocator:
             return np.column_stack([1.0 - t, t])
         v, w = _triangle_parameters(points.T - a, ab, self._ac[:, cell], *(g[cell] for g in self._gram))
         return np.column_stack([1.0 - v - w, v, w])
+
+
+def _closest_on(q: np.ndarray, a: np.ndarray, ab: np.ndarray, ac: Optional[np.ndarray],
+                gram: tuple) -> np.ndarray:
+    """Closest points (m, dim) of q (m, dim) on m segments (``ac`` None; ``gram`` (ab.ab,)) or
+    triangles (``gram`` (ab.ab, ab.ac, ac.ac)); ``a``, ``ab``, ``ac`` coordinates first, (dim, m)."""
+    if ac is None:
+        t = _segment_parameter(q.T - a, ab, gram[0])
+        return (a + t * ab).T
+    v, w = _triangle_parameters(q.T - a, ab, ac, *gram)
+    return (a + v * ab + w * ac).T
+
+
+def _gap_length(gap: np.ndarray) -> np.ndarray:
+    """Row lengths (m,) of an (m, dim) array."""
+    return np.sqrt(np.einsum("ij,ij->i", gap, gap))
+
+
+def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str, query: np.ndarray,
+                         shape: np.ndarray) -> np.ndarray:
+    """Distance of every query point to the nearest cell of its shape, exact, for shapes of few
+    cells (up to :data:`SMALL_CELLS`), where bounding every (query, cell) pair is cheaper than a
+    locator's k-d tree searches.
+
+    Parameters
+    ----------
+    points : (F, n, dim) float array
+        Vertices of F shapes of one topology.
+    cells : (c, 2|3) int array
+        Their segments or triangles (``kind``, see :func:`cells_of`).
+    query : (p, dim) float array
+        Query points, same unit.
+    shape : (p,) int array
+        Which shape (0..F-1) each query point is measured against.
+
+    Returns
+    -------
+    (p,) float array
+        Distances, same unit: those :meth:`CellLocator.query` returns (the same arithmetic on the
+        same nearest cell).
+
+    A cell whose centroid is at distance d from a query is at least d - r from it (r its largest
+    vertex distance from its centroid), and the nearest cell at most the smallest d (a centroid
+    lies on its cell): only the pairs that bound leaves open are evaluated.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    query = np.asarray(query, dtype=np.float64)
+    corners = points[:, cells]                                         # (F, c, k, dim)
+    centroids = corners.mean(axis=2)
+    radius = np.sqrt(np.max(np.sum((corners - centroids[:, :, None]) ** 2, axis=3), axis=2))
+    rows = max(1, PAIR_BLOCK // len(cells))
+    pair_q, pair_s, pair_c = [], [], []
+    for f in range(len(points)):
+        own = np.flatnonzero(shape == f)
+        for start in range(0, len(own), rows):
+            block = own[start:start + rows]
+            d = cdist(query[block], centroids[f])
+            upper = d.min(axis=1)
+            # Slack for the rounding of the bounds: it only lets a few more pairs through.
+            slack = 1e-9 * (upper + radius[f].max())
+            qi, ci = np.nonzero(d - radius[f] <= (upper + slack)[:, None])
+            pair_q.append(block[qi])
+            pair_s.append(np.full(len(qi), f))
+            pair_c.append(ci)
+    qi, si, ci = (np.concatenate(x) for x in (pair_q, pair_s, pair_c))
+    if np.any(qi[1:] < qi[:-1]):                                       # queries not shape-major
+        order = np.argsort(qi, kind="stable")
+        qi, si, ci = qi[order], si[order], ci[order]
+    at = np.transpose(corners[si, ci], (2, 1, 0))                      # (dim, k, pairs)
+    a, ab = at[:, 0], at[:, 1] - at[:, 0]
+    if kind == "segments":
+        ac, gram = None, (_dot(ab, ab),)
+    else:
+        ac = at[:, 2] - at[:, 0]
+        gram = (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+    dist = _gap_length(_closest_on(query[qi], a, ab, ac, gram) - query[qi])
+    out = np.empty(len(query))
+    first = np.flatnonzero(np.concatenate([[True], qi[1:] != qi[:-1]]))
+    out[qi[first]] = np.minimum.reduceat(dist, first)
+    return out
 
 
 def cells_of(shape: Shape) -> tuple[np.ndarray, str]:

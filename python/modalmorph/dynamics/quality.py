@@ -26,7 +26,7 @@ from typing import Optional
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..cells import CellLocator, cells_of
+from ..cells import SMALL_CELLS, CellLocator, cells_of, small_cell_distances
 from ..errors import ModalMorphWarning
 from ..geometry import bbox_diagonal
 from ..shape import Shape
@@ -290,27 +290,35 @@ def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: st
     final frame, measured on every vertex (the others on :data:`DISTANCE_SAMPLE` per direction).
 
     One query of every frame's vertices on the target's cells, and one of the target's vertices on
-    every frame's cells at once: the frames are lifted apart on an extra axis (:func:`_lift`), one
-    locator holds them all, and each frame's target vertices are lifted with it.
+    every frame's cells at once: by bounded pairs (:func:`modalmorph.cells.small_cell_distances`)
+    on shapes of few cells; otherwise the frames are lifted apart on an extra axis
+    (:func:`_lift`), one locator holds them all, and each frame's target vertices are lifted
+    with it.
     """
     count, n = frames.shape[:2]
     last = count - 1 if ends else -1
     own = [_sample(n, n if f == last else DISTANCE_SAMPLE) for f in range(count)]
     theirs = [_sample(len(target_points), len(target_points) if f == last else DISTANCE_SAMPLE)
               for f in range(count)]
-    d1 = target.query(np.concatenate([frames[f, i] for f, i in enumerate(own)])).distance
+    mine = np.concatenate([frames[f, i] for f, i in enumerate(own)])
+    if _small(target.cells, target.kind):
+        d1 = small_cell_distances(target.points[None], target.cells, target.kind, mine,
+                                  np.zeros(len(mine), dtype=np.int64))
+    else:
+        d1 = target.query(mine).distance
     queries = np.concatenate([target_points[i] for i in theirs])
-    if count == 1:
-        frame_cells = CellLocator.on_cells(frames[0], cells, kind)
+    level = np.repeat(np.arange(count), [len(i) for i in theirs])
+    if _small(cells, kind):
+        d2 = small_cell_distances(frames, cells, kind, queries, level)
+    elif count == 1:
+        d2 = CellLocator.on_cells(frames[0], cells, kind).query(queries).distance
     else:
         extent = _extent(frames, target_points)
-        level = np.repeat(np.arange(count), [len(i) for i in theirs])
-        queries = _lift(queries, level, extent)
         stacked = _lift(frames.reshape(-1, frames.shape[2]), np.repeat(np.arange(count), n), extent)
         offsets = (np.arange(count) * n)[:, None, None]
         frame_cells = CellLocator.on_cells(stacked, (cells[None] + offsets).reshape(-1, cells.shape[1]),
                                            kind)
-    d2 = frame_cells.query(queries).distance
+        d2 = frame_cells.query(_lift(queries, level, extent)).distance
     out = np.empty((count, 2))
     s1 = np.cumsum([0] + [len(i) for i in own])
     s2 = np.cumsum([0] + [len(i) for i in theirs])
@@ -318,6 +326,11 @@ def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: st
         a, b = d1[s1[f]:s1[f + 1]], d2[s2[f]:s2[f + 1]]
         out[f] = 0.5 * (float(a.mean()) + float(b.mean())), max(float(a.max()), float(b.max()))
     return out
+
+
+def _small(cells: np.ndarray, kind: str) -> bool:
+    """Whether a shape's cells are measured by bounded pairs rather than a locator."""
+    return kind != "vertices" and len(cells) <= SMALL_CELLS
 
 
 def warn_folds(metrics: dict, what: str = "the morph") -> None:

@@ -113,10 +113,13 @@ def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
     assert 30.0 > angles[0] > angles[1] > angles[2] > angles[3] and angles[3] < 1e-3
 
 
-def test_real_slices_keep_their_scanner_orientation():
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_real_slices_keep_their_scanner_orientation(element):
     """Sunnybrook HF (CC0, embedded) ED -> ES slices 1 and 4 at full resolution, one scanner
-    frame: the matched positions' rotation stays small (the similarity-first path alone turned
-    them by 40 and 29 degrees before its rotation prior; measured now 6 and 12)."""
+    frame: the matched positions' rotation stays small.  Sclaroff's element: the similarity-first
+    path alone turned them by 40 and 29 degrees before its rotation prior (now 6 and 12).  Bars:
+    their uninformative modal matches (objective 0.98) turned them by 48 and 19 degrees as the
+    registration's start (now 16 and 7, from the given orientation)."""
     from importlib import resources
     from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     pytest.importorskip("vtkmodules")
@@ -126,9 +129,10 @@ def test_real_slices_keep_their_scanner_orientation():
         for phase in ("ED", "ES"):
             with resources.as_file(base / f"slice{i:02d}_{phase}.vtp") as p:
                 shapes.append(shape_from_polydata(read_polydata(p), dim=2))
-        m = mm.match(*shapes)
+        m = mm.match(*shapes, element=element)
         turned = matching.rotation_angle(fit_similarity(shapes[0].points, m.positions).rotation)
-        assert turned < 15.0, (i, turned)
+        assert turned < 20.0, (i, turned)
+        assert (m.info["refine"]["start"] == "modal matches") == (element == "sclaroff")
 
 
 def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):

@@ -193,7 +193,9 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     nearest = cKDTree(models.source.points[src]).query(models.source.points)[1]
     aff = mm.affinity[nearest]
     sim = fit_similarity(models.source.points[src[m]], models.target.points[dst[mm.target_index[m]]])
-    info = dict(mm.info, sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
+    finite = mm.affinity[np.isfinite(mm.affinity)]
+    info = dict(mm.info, modal_objective=float(np.mean(finite)) if finite.size else None,
+                sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
                 target_sigma=None if models.sigma2 is None else models.sigma2 * models.frame2.scale,
                 source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2),
                 scale=models.plan.to_dict(), matcher=mm.info.get("matcher", "dense affinity"))
@@ -222,7 +224,7 @@ def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
     vm = refined_vertices(S, T, models.frame1, models.modes1, match.target_index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          opts.min_confidence)
+                          opts.min_confidence, match.info.get("modal_objective"))
     kept = vm.target_index >= 0
     sim = (fit_similarity(S.points[kept], vm.positions[kept]) if np.count_nonzero(kept) > S.dim
            else Similarity(match.rotation, match.scale, match.translation))

@@ -14,10 +14,20 @@ import numpy as np
 
 from ..cells import closest_points
 from ..fem.modes import Modes
-from ..geometry import Frame, fit_similarity, frame_of, point_tree
+from ..geometry import Similarity, Frame, fit_similarity, frame_of, point_tree
 from ..shape import Shape
 from .normals import vertex_normals
 from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
+
+
+#: Largest modal objective (mean affinity of each source node to its modal partner; two unrelated
+#: nodes score about 2, features having unit RMS per mode) at which the modal matches set the
+#: registration's start.  Sclaroff's element scores 0.07-0.39 on the bench and the embedded
+#: Sunnybrook pairs (0.63 on a 32-node contour); the bar truss 0.58-1.13, and its matches turned
+#: real one-frame Sunnybrook slices by up to 48 degrees.  Above 0.5 (a quarter of the unrelated
+#: level) the given orientation, the stronger evidence for a pair from one scanner, is the start
+#: (those slices: at most 22 degrees, most under 7).
+INFORMATIVE_OBJECTIVE = 0.5
 
 
 @dataclass(frozen=True)
@@ -44,7 +54,8 @@ class VertexMatch:
 
 def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                      node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
-                     sigma: Optional[float] = None, min_confidence: float = 0.0) -> VertexMatch:
+                     sigma: Optional[float] = None, min_confidence: float = 0.0,
+                     modal_objective: Optional[float] = None) -> VertexMatch:
     """Refine the modal matching of ``source`` to ``target`` and match every source vertex.
 
     Parameters
@@ -64,12 +75,21 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         The Gaussian width of the reduced Sclaroff model, normalised units.
     min_confidence : float
         Matches below this confidence get target index -1.
+    modal_objective : float or None
+        The modal matching's objective (mean over source nodes of the affinity to their modal
+        partner).  Above :data:`INFORMATIVE_OBJECTIVE` the registration starts from the given
+        orientation (the identity between the normalised shapes) instead of the similarity of the
+        modal matches; None: from the matches.
     """
     frame2 = frame_of(target.points)
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
-    rows = np.flatnonzero(node_index >= 0)
-    start = fit_similarity(V1[rows], V2[node_index[rows]])
+    informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
+    if informative:
+        rows = np.flatnonzero(node_index >= 0)
+        start = fit_similarity(V1[rows], V2[node_index[rows]])
+    else:
+        start = Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
     n1, n2 = vertex_normals(source), vertex_normals(target)
     reg = register_vertices(V1, V2, Phi, lam, start, None if n1 is None or n2 is None else (n1, n2))
     close = closest_points(Shape(V2, target.lines, target.polys), reg.positions)
@@ -78,5 +98,6 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
     target_index[confidence < min_confidence] = -1
     info = dict(method="modal-cpd", iterations=reg.iterations,
+                start="modal matches" if informative else "given orientation (modal matches uninformative)",
                 sigma=float(np.sqrt(reg.sigma2)) * frame2.scale, deformation_modes=int(lam.size))
     return VertexMatch(target_index, positions, confidence, info)

@@ -121,8 +121,8 @@ def test_real_slices_keep_their_scanner_orientation(element):
     their uninformative modal matches (objective 0.98) turned them by 48 and 19 degrees as the
     registration's start (now 16 and 7, from the given orientation)."""
     from importlib import resources
-    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     pytest.importorskip("vtkmodules")
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     base = resources.files("modalmorph") / "data" / "sunnybrook" / "SC-HF-I-07" / "2d"
     for i in (1, 4):
         shapes = []
@@ -308,8 +308,8 @@ def test_near_symmetric_ventricle_keeps_the_given_orientation():
     orientation wins, the paper's method matches every vertex exactly, and the refinement keeps
     most vertices within 1.5 spacings of their true partners (measured 0.76: the registration's
     prior is stiffer than this contraction, a known loss against the exact modal matches)."""
-    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     pytest.importorskip("vtkmodules")
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     import cases
     folder = cases.cap_dir()
     if not (folder / "merged_ED_endo.vtp").is_file():

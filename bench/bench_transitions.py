@@ -12,7 +12,8 @@ path and overshoot past the end, final frame's mean and Hausdorff vertex-to-cell
 target (all over the target's bounding-box diagonal; tests/transition_quality.py), 2D
 self-intersections / 3D flipped triangles (largest over the frames), goals moved by the robust
 weights, settling time (1/omega_1) and whether the stop test held, seconds, and the bounds failed
-(excursion 10 %, overshoot 5 %, final mean 1 %, Hausdorff 3 %).
+(excursion 10 %, overshoot 5 %, final mean 1 %, Hausdorff 3 %, no self-intersection, no flipped
+triangle).
 """
 from __future__ import annotations
 
@@ -74,7 +75,7 @@ def main() -> None:
     print("| case | nodes | element | path | damping | excursion | overshoot | final mean | final Hausdorff "
           "| crossings / flipped | goals moved | settled at | converged | s | fails |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
-    total = bad = 0
+    total = bad = folded = 0
     for name, S, T in cases(args.data):
         if args.only not in name:
             continue
@@ -87,13 +88,15 @@ def main() -> None:
                     q = quality(m, S, T)
                     fails = failures(q)
                     total += 1
-                    bad += bool([f for f in fails if f in BOUNDS])
+                    bad += bool(fails)
+                    folded += bool({"crossings", "flipped"} & set(fails))
                     folds = q.get("crossings", q.get("flipped", 0))
                     print(f"| {name} | {S.n}/{T.n} | {element} | {path} | {label} | {q['excursion']:.4f} | "
                           f"{q['overshoot']:.4f} | {q['final_mean']:.4f} | {q['final_hausdorff']:.4f} | "
                           f"{folds} | {m.params['goals_moved']} | {m.params['settling_time']:.0f} | "
                           f"{m.metrics['converged']} | {seconds:.2f} | {', '.join(fails)} |", flush=True)
-    print(f"\n{total - bad} of {total} runs within the excursion, overshoot and final-distance bounds")
+    print(f"\n{total - bad} of {total} runs within every bound (excursion, overshoot, final distances, "
+          f"no fold); {folded} runs fold")
 
 
 if __name__ == "__main__":

@@ -95,6 +95,21 @@ def test_sunnybrook_slice_transitions_are_bounded(index):
     assert not [k for k in failures(q) if k in BOUNDS], (name, config, q)
 
 
+@pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
+def test_sunnybrook_slice_transitions_on_bars_are_bounded(index):
+    """The same pairs on the bar element, each with one of its configurations in turn: within
+    every bound, no crossing in any frame (before fold-free goals 10 of the 64 bar runs crossed,
+    slice 6 of SC-HF-I-07 in all four; bench/bench_transitions.py)."""
+    pairs = _sunnybrook()
+    if index >= len(pairs):
+        pytest.skip("slice not embedded")
+    name, S, T = pairs[index]
+    config = [c for c in CONFIGS if c["element"] == "axial"][index % 4]
+    m = mm.morph(S, T, **_options(config, S))
+    q = quality(m, S, T)
+    assert not failures(q), (name, config, q)
+
+
 def _contraction(points, factor=0.9):
     c = points.mean(axis=0)
     return c + factor * (points - c)

@@ -4,7 +4,8 @@ Excursion: the largest distance of a vertex from the straight segment between it
 positions; overshoot: how far past its last position a vertex goes along that segment; final
 distances: the last frame's vertices to the target's cells (polyline segments in 2D, exact; in 3D
 the target's vertices, an upper bound of the distance to its triangles).  All over the target's
-bounding-box diagonal.
+bounding-box diagonal.  Folds: 2D crossings of non-adjacent segments and 3D triangles whose normal
+turned by more than 90 degrees from the source's, the largest count over the frames.
 """
 from __future__ import annotations
 
@@ -73,11 +74,12 @@ def quality(morph, source, target) -> dict:
     return out
 
 
-#: Acceptance bounds of issue 10 (fractions of the target's diagonal).
-BOUNDS = dict(excursion=0.10, overshoot=0.05, final_mean=0.01, final_hausdorff=0.03)
+#: Acceptance bounds of issue 10: distances as fractions of the target's diagonal; no 2D
+#: self-intersection and no flipped triangle in any frame (counts).
+BOUNDS = dict(excursion=0.10, overshoot=0.05, final_mean=0.01, final_hausdorff=0.03, crossings=0,
+              flipped=0)
 
 
 def failures(q: dict) -> list:
-    """Names of the acceptance measures ``q`` violates."""
-    bad = [k for k, v in BOUNDS.items() if q[k] > v]
-    return bad + [k for k in ("crossings", "flipped") if q.get(k, 0) > 0]
+    """Names of the acceptance measures ``q`` violates (a fold count it lacks is 0)."""
+    return [k for k, v in BOUNDS.items() if q.get(k, 0) > v]

@@ -27,6 +27,7 @@ from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
 from .correspond.unmatched import node_targets
+from .correspond.foldfree import fold_free_goals
 from .correspond.vertices import refined_vertices
 
 Progress = Optional[Callable[[float, str], None]]
@@ -289,9 +290,13 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     def on_target(points: np.ndarray) -> np.ndarray:
         return f1.apply(target_cells.query(f1.undo(points)).points)
 
+    def fold_free(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
+        return f1.apply(fold_free_goals(S, T, f1.undo(points), weights, target_cells))
+
     sol = solve(body, f1.apply(goals), confidence, on_target,
                 opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
-                opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
+                opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None,
+                untangle=fold_free)
     frames = f1.undo(sol.frames)
     if not np.all(np.isfinite(frames)):
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")

@@ -1,5 +1,6 @@
 """Every source vertex's correspondence: the modal matching refined by the modal-CPD registration
-(:mod:`modalmorph.correspond.refine`), projected onto the target's cells.
+(:mod:`modalmorph.correspond.refine`), projected onto the target's cells without folding
+(:mod:`modalmorph.correspond.foldfree`).
 
 The modes may be computed on sampled nodes (the reduced path); the correspondence is not: the
 displacement field is evaluated at every source vertex, and every vertex gets a point on the
@@ -12,10 +13,11 @@ from typing import Optional
 
 import numpy as np
 
-from ..cells import closest_points
+from ..cells import CellLocator
 from ..fem.modes import Modes
 from ..geometry import Similarity, Frame, fit_similarity, frame_of, point_tree
 from ..shape import Shape
+from .foldfree import fold_free_goals
 from .normals import vertex_normals
 from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 
@@ -39,7 +41,9 @@ class VertexMatch:
     target_index : (n1,) int array
         Target vertex nearest each matched position; -1 below the confidence threshold.
     positions : (n1, dim) array
-        The corresponding point on the target's cells (segments or triangles; vertices without).
+        The corresponding point on the target's cells (segments or triangles; vertices without):
+        the registered vertex's closest point, reordered where those would fold
+        (:func:`modalmorph.correspond.foldfree.fold_free_goals`).
     confidence : (n1,) array
         Posterior probability of each match against the outlier component, 0-1.
     info : dict
@@ -92,9 +96,12 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         start = Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
     n1, n2 = vertex_normals(source), vertex_normals(target)
     reg = register_vertices(V1, V2, Phi, lam, start, None if n1 is None or n2 is None else (n1, n2))
-    close = closest_points(Shape(V2, target.lines, target.polys), reg.positions)
+    cells = CellLocator(Shape(V2, target.lines, target.polys))
+    close = cells.query(reg.positions)
     confidence = reg.confidence(close.points)
-    positions = frame2.undo(close.points)
+    positions = frame2.undo(fold_free_goals(Shape(V1, source.lines, source.polys),
+                                            Shape(V2, target.lines, target.polys), close.points,
+                                            confidence, cells))
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
     target_index[confidence < min_confidence] = -1
     info = dict(method="modal-cpd", iterations=reg.iterations,

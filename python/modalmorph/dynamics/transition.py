@@ -3,8 +3,9 @@
 1. Rigid part (:mod:`.rigid`): rotation and translation fitted to the goals and taken out.
 2. Modal target (:mod:`.target`): the co-rotated deformation goal U fitted by the retained modes
    with an elastic-energy penalty, d; goals the fitted deformation cannot follow (residual far
-   above the median) are down-weighted and moved to the closest point of the target, and the fit
-   repeated.
+   above the median) are down-weighted and moved to the closest point of the target; the goals
+   are made fold-free on the target (``untangle``: contour order in 2D, triangle orientation in
+   3D) and the fit repeated.
 3. Residual Ritz vector: e = U - (Phi d) at every vertex (the part the retained modes miss,
    whether model node or not), carried exactly as one more generalised coordinate, so the last
    frame reaches every goal.  Its eigenvalue is its Rayleigh quotient where the model's K and M
@@ -24,7 +25,7 @@ u(t) = sum_j phi_j d_j xi_j(t) + e xi_e(t).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -122,7 +123,8 @@ def _fit(body: Body, goals: np.ndarray, weights: np.ndarray):
 def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
           closest: Callable[[np.ndarray], np.ndarray], k: float, zeta: tuple[float, float],
           dt: float, steps: int, frames: int, cx: float, cv: float, limit: float,
-          reduced: bool = False) -> Transition:
+          reduced: bool = False,
+          untangle: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None) -> Transition:
     """Solve the transition (module docstring).
 
     Parameters
@@ -148,6 +150,11 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
     reduced : bool
         Also check position and velocity at every vertex before declaring it settled (the nodes'
         bound does not cover the vertices between them).
+    untangle : callable, optional
+        ``untangle(goals, weights)``: the goals (n_v, dim), normalised, made fold-free on the
+        target (:func:`modalmorph.correspond.foldfree.fold_free_goals`), weights in [0, 1]
+        saying how readily each yields (its confidence; the robust weight of a moved goal).
+        Applied after the moved goals are placed, before the final fit.
     """
     V = body.vertices
     known = np.all(np.isfinite(goals), axis=1)
@@ -163,6 +170,9 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
         ends = rigid.place(np.ones(1), (V[moved] + blend)[None])[0]
         filled = filled.copy()
         filled[moved] = closest(ends)
+    if untangle is not None:
+        filled = untangle(filled, np.where(moved, trust, w0))
+    if np.any(moved) or untangle is not None:
         rigid, U, d, fit = _fit(body, filled, np.where(moved, 1.0, w0))
     e = U - fit
 

@@ -1,0 +1,166 @@
+"""Fold-free goals (modalmorph.correspond.foldfree): contour order in 2D, triangle orientation in
+3D, and morphs whose frames do not fold (issue 10).  Quality measures: tests/transition_quality.py."""
+from importlib import resources
+
+import numpy as np
+import pytest
+from scipy.spatial import ConvexHull
+
+import modalmorph as mm
+from modalmorph.cells import CellLocator, closest_points
+from modalmorph.correspond.foldfree import (fold_free_goals, isotonic, ordered_on_contour,
+                                            unfolded_on_surface)
+from modalmorph.dynamics.quality import flipped_triangles, self_intersections
+from modalmorph.shape import Shape
+from transition_quality import BOUNDS, failures, quality
+
+
+def _ring(n):
+    return (np.append(np.arange(n), 0),)
+
+
+def _circle(n, radius=1.0, phase=0.0):
+    t = 2 * np.pi * (np.arange(n) + phase) / n
+    return radius * np.column_stack([np.cos(t), np.sin(t)])
+
+
+def _fibonacci(n):
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    return np.column_stack([np.sqrt(1 - z * z) * np.cos(phi), np.sqrt(1 - z * z) * np.sin(phi), z])
+
+
+def _ellipsoid(n, axes, bend=0.0):
+    """A triangulated ellipsoid (Fibonacci directions), bent by ``bend`` x^2 along z."""
+    u = _fibonacci(n)
+    x = 30.0 * u * np.asarray(axes)
+    x[:, 2] += bend * 30.0 * u[:, 0] ** 2
+    return Shape(x, polys=tuple(ConvexHull(u).simplices))
+
+
+def test_isotonic_is_the_least_squares_monotone_fit():
+    y, w = np.array([1.0, 3.0, 2.0, 2.0, 5.0, 4.0]), np.array([1.0, 1.0, 2.0, 1.0, 1.0, 3.0])
+    t = isotonic(y, w)
+    np.testing.assert_allclose(t, [1.0, 2.25, 2.25, 2.25, 4.25, 4.25])
+    assert np.all(np.diff(t) >= 0)
+    np.testing.assert_allclose(isotonic(np.arange(5.0), np.ones(5)), np.arange(5.0))
+
+
+def test_contour_goals_out_of_order_are_reordered_on_the_target():
+    """Two swapped goals on a circle cross; the reordered goals are strictly in the source's
+    order, on the target polygon, and the goals already in order are kept exactly."""
+    n = 40
+    source = Shape(_circle(n, 2.0), lines=_ring(n))
+    target_points = _circle(30, 1.0, 0.3)
+    target = Shape(target_points, lines=_ring(30))
+    goals = closest_points(target, _circle(n, 1.0)).points
+    goals[[10, 11]] = goals[[11, 10]]
+    goals[25] = goals[22]                       # one goal slid back past two neighbours
+    assert self_intersections(goals, source.edges()) > 0
+    out = fold_free_goals(source, target, goals, np.ones(n))
+    assert self_intersections(out, source.edges()) == 0
+    assert closest_points(target, out).distance.max() < 1e-12
+    angle = np.unwrap(np.arctan2(out[:, 1], out[:, 0]))
+    assert np.all(np.diff(angle) > 0)
+    untouched = np.setdiff1d(np.arange(n), [9, 10, 11, 12, 22, 23, 24, 25, 26])
+    np.testing.assert_array_equal(out[untouched][:5], goals[untouched][:5])
+
+
+def test_contour_order_follows_a_reversed_target_and_open_lines():
+    """A target polyline running the other way round keeps the source's order reversed on it;
+    an open source line on an open target stays within the target's ends."""
+    n = 24
+    source = Shape(_circle(n, 2.0), lines=_ring(n))
+    target = Shape(_circle(n, 1.0)[::-1].copy(), lines=_ring(n))
+    goals = _circle(n, 1.0)
+    goals[[5, 6]] = goals[[6, 5]]
+    out = fold_free_goals(source, target, goals)
+    assert self_intersections(out, source.edges()) == 0
+    angle = np.unwrap(np.arctan2(out[:, 1], out[:, 0]))
+    assert np.all(np.diff(angle) > 0)
+
+    x = np.linspace(0.0, 1.0, 12)
+    points = np.column_stack([x, np.zeros(12)])
+    line = (np.arange(12),)
+    tpoints = np.column_stack([np.linspace(0.0, 2.0, 5), np.ones(5)])
+    goals = np.column_stack([2.0 * x, np.ones(12)])
+    goals[[0, 1, 11]] = [[0.3, 1.0], [0.0, 1.0], [1.7, 1.0]]
+    out = ordered_on_contour(points, line, goals, tpoints, [(np.arange(5), False)], np.ones(12))
+    assert np.all(np.diff(out[:, 0]) > 0) and out[:, 0].min() >= 0 and out[:, 0].max() <= 2.0
+    np.testing.assert_allclose(out[:, 1], 1.0)
+
+
+def test_flipped_surface_goals_are_relaxed_on_the_target():
+    """Goals of a sphere with a patch folded over (two vertices' goals swapped and one pulled
+    across its neighbours) flip triangles; the relaxed goals flip none and stay on the target."""
+    source = _ellipsoid(300, (1.0, 1.0, 1.0))
+    target = _ellipsoid(500, (0.9, 0.9, 0.9))
+    tri = source.triangles()
+    goals = closest_points(target, 0.9 * source.points).points
+    a, b = tri[0, 0], tri[0, 1]
+    goals[[a, b]] = goals[[b, a]]
+    c = tri[50, 0]
+    goals[c] = goals[tri[50, 1]] + 1.5 * (goals[tri[50, 1]] - goals[c])
+    goals[c] = closest_points(target, goals[c][None]).points[0]
+    assert flipped_triangles(goals, source.points, tri) > 0
+    out = unfolded_on_surface(source.points, tri, goals, CellLocator(target))
+    assert flipped_triangles(out, source.points, tri) == 0
+    assert closest_points(target, out).distance.max() < 1e-9
+    kept = np.all(out == goals, axis=1)
+    assert np.count_nonzero(kept) > 0.8 * source.n
+
+
+def _sunnybrook(case, i):
+    vtkio = pytest.importorskip("modalmorph.io.vtkio")
+    base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"
+    pair = []
+    for phase in ("ED", "ES"):
+        path = base / f"slice{i:02d}_{phase}.vtp"
+        if not path.is_file():
+            pytest.skip("slice not embedded")
+        with resources.as_file(path) as p:
+            pair.append(vtkio.shape_from_polydata(vtkio.read_polydata(p), dim=2))
+    return pair
+
+
+def test_sunnybrook_correspondence_keeps_the_contour_order():
+    """Every vertex keeps a matched position on the target and a confidence; the positions do
+    not cross (the registered vertices' closest points crossed 99 times on this pair)."""
+    S, T = _sunnybrook("SC-HF-I-07", 2)
+    m = mm.match(S, T)
+    assert m.positions.shape == S.points.shape and np.all(np.isfinite(m.positions))
+    assert np.all(m.target_index >= 0) and np.all((m.confidence >= 0) & (m.confidence <= 1))
+    assert self_intersections(m.positions, S.edges()) == 0
+    assert closest_points(T, m.positions).distance.max() <= 1e-9 * np.ptp(T.points, axis=0).max()
+
+
+@pytest.mark.parametrize("case,i,config", [
+    ("SC-HF-I-07", 6, dict(element="axial", scale="dense")),
+    ("SC-N-02", 4, dict(element="axial", scale="reduced", damping=(0.005, 0.03))),
+    ("SC-HF-I-07", 1, dict(element="sclaroff", scale="dense")),
+], ids=["HF-I-07-6-axial-dense", "N-02-4-axial-reduced-paper", "HF-I-07-1-sclaroff-dense"])
+def test_sunnybrook_morphs_do_not_fold(case, i, config):
+    """Full-resolution slice pairs whose frames crossed themselves (2, 1 and 10 crossings, in the
+    goals the last frame reaches); now none, within every bound."""
+    S, T = _sunnybrook(case, i)
+    m = mm.morph(S, T, **config)
+    q = quality(m, S, T)
+    assert q["crossings"] == 0 and m.metrics["folds"] == 0, q
+    assert not failures(q), q
+
+
+@pytest.mark.parametrize("element,bend", [("sclaroff", 0.4), ("axial", 0.2)])
+def test_bent_thin_surface_morph_does_not_flip(element, bend):
+    """A bent flat ellipsoid as target.  Sclaroff's element: closest points of the registered
+    surface flipped 4 goal triangles (3 in the frames); the relaxed goals flip none.  The bar
+    element, on a milder bend, guards the relaxation against turning good goals over (on the
+    stronger bend its match turns the shape by 178 degrees, and the metric, against the
+    source's normals, counts about 89 triangles turned with it)."""
+    S = _ellipsoid(200, (1.4, 1.0, 0.4))
+    T = _ellipsoid(150, (1.5, 1.0, 0.15), bend=bend)
+    m = mm.morph(S, T, element=element)
+    q = quality(m, S, T)
+    assert q["flipped"] == 0 and m.metrics["folds"] == 0, q
+    assert not failures(q), q
+    assert set(BOUNDS) >= {"crossings", "flipped"}

@@ -126,7 +126,7 @@ def _sunnybrook(case, i):
 
 def test_sunnybrook_correspondence_keeps_the_contour_order():
     """Every vertex keeps a matched position on the target and a confidence; the positions do
-    not cross (the registered vertices' closest points crossed 99 times on this pair)."""
+    not cross (the registered vertices' closest points crossed 76 times on this pair)."""
     S, T = _sunnybrook("SC-HF-I-07", 2)
     m = mm.match(S, T)
     assert m.positions.shape == S.points.shape and np.all(np.isfinite(m.positions))
@@ -136,13 +136,13 @@ def test_sunnybrook_correspondence_keeps_the_contour_order():
 
 
 @pytest.mark.parametrize("case,i,config", [
-    ("SC-HF-I-07", 6, dict(element="axial", scale="dense")),
-    ("SC-N-02", 4, dict(element="axial", scale="reduced", damping=(0.005, 0.03))),
+    ("SC-N-02", 4, dict(element="axial", scale="reduced")),
+    ("SC-N-02", 8, dict(element="axial", scale="reduced", damping=(0.005, 0.03))),
     ("SC-HF-I-07", 1, dict(element="sclaroff", scale="dense")),
-], ids=["HF-I-07-6-axial-dense", "N-02-4-axial-reduced-paper", "HF-I-07-1-sclaroff-dense"])
+], ids=["N-02-4-axial-reduced", "N-02-8-axial-reduced-paper", "HF-I-07-1-sclaroff-dense"])
 def test_sunnybrook_morphs_do_not_fold(case, i, config):
-    """Full-resolution slice pairs whose frames crossed themselves (2, 1 and 10 crossings, in the
-    goals the last frame reaches); now none, within every bound."""
+    """Full-resolution slice pairs whose frames crossed themselves (2, 1 and 14 crossings; the
+    goals the last frame reaches crossed 4, 6 and 25 times); now none, within every bound."""
     S, T = _sunnybrook(case, i)
     m = mm.morph(S, T, **config)
     q = quality(m, S, T)
@@ -153,7 +153,7 @@ def test_sunnybrook_morphs_do_not_fold(case, i, config):
 @pytest.mark.parametrize("element,bend", [("sclaroff", 0.4), ("axial", 0.2)])
 def test_bent_thin_surface_morph_does_not_flip(element, bend):
     """A bent flat ellipsoid as target.  Sclaroff's element: closest points of the registered
-    surface flipped 4 goal triangles (3 in the frames); the relaxed goals flip none.  The bar
+    surface flipped 3 goal triangles (3 in the frames); the relaxed goals flip none.  The bar
     element, on a milder bend, guards the relaxation against turning good goals over (on the
     stronger bend its match turns the shape by 178 degrees, and the metric, against the
     source's normals, counts about 89 triangles turned with it)."""

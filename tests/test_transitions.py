@@ -98,8 +98,8 @@ def test_sunnybrook_slice_transitions_are_bounded(index):
 @pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
 def test_sunnybrook_slice_transitions_on_bars_are_bounded(index):
     """The same pairs on the bar element, each with one of its configurations in turn: within
-    every bound, no crossing in any frame (before fold-free goals 10 of the 64 bar runs crossed,
-    slice 6 of SC-HF-I-07 in all four; bench/bench_transitions.py)."""
+    every bound, no crossing in any frame (before fold-free goals 5 of the 64 bar runs crossed,
+    on slices 4 and 8 of SC-N-02; bench/bench_transitions.py)."""
     pairs = _sunnybrook()
     if index >= len(pairs):
         pytest.skip("slice not embedded")

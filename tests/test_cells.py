@@ -178,8 +178,8 @@ def test_bad_query_shape():
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), shapes=st.integers(1, 5),
        spread=st.floats(0.0, 1.5), block=st.sampled_from([7, 1_000_000]))
 def test_small_cell_distances_equal_the_locator_and_brute_force(seed, dim, shapes, spread, block):
-    """Bounded all-pairs distances of several shapes of one topology (random soups and rings,
-    queries in any order, blocks of any size) are the locator's exactly and brute force's."""
+    """Bounded all-pairs distances to several shapes of one topology (random soups and polygons,
+    blocks of any size) are the locator's exactly, and brute force's."""
     from modalmorph import cells as C
     rng = np.random.default_rng(seed)
     base = _soup(rng, int(rng.integers(1, 40)), spread)
@@ -189,15 +189,10 @@ def test_small_cell_distances_equal_the_locator_and_brute_force(seed, dim, shape
     cells, kind = cells_of(base)
     frames = base.points[None] + rng.normal(scale=0.3, size=(shapes,) + base.points.shape)
     query = rng.normal(scale=2.0, size=(int(rng.integers(1, 80)), dim))
-    which = rng.integers(0, shapes, size=len(query))
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(C, "PAIR_BLOCK", block)
-        got = C.small_cell_distances(frames, cells, kind, query, which)
+        got = C.small_cell_distances(frames, cells, kind, query)
     for f in range(shapes):
-        mine = which == f
-        if not mine.any():
-            continue
-        locator = CellLocator.on_cells(frames[f], cells, kind)
-        assert np.array_equal(got[mine], locator.query(query[mine]).distance)
+        assert np.array_equal(got[f], CellLocator.on_cells(frames[f], cells, kind).query(query).distance)
         shape = Shape(frames[f], base.lines, base.polys)
-        assert np.allclose(got[mine], _brute(shape, query[mine]), rtol=1e-9, atol=1e-12)
+        assert np.allclose(got[f], _brute(shape, query), rtol=1e-9, atol=1e-12)

@@ -116,3 +116,22 @@ def test_dense_unwarped_surface_matches_within_half_a_spacing():
     precision, recall = pair.precision_recall(index)
     assert precision >= 0.95 and recall >= 0.95, (precision, recall)
     assert np.median(pair.errors_in_spacings(index)) <= 0.6
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), widths=st.lists(st.integers(1, 6), min_size=1, max_size=6))
+def test_block_maps_are_scipys_procrustes(seed, widths):
+    """fit_block_maps (its own svd call, the sign for single modes) is scipy's
+    orthogonal_procrustes, bit for bit, block by block."""
+    from scipy.linalg import orthogonal_procrustes
+    from modalmorph.correspond.matching import fit_block_maps
+    rng = np.random.default_rng(seed)
+    edges = np.cumsum([0] + widths)
+    runs = [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+    F1, F2 = rng.normal(size=(30, 3, edges[-1])), rng.normal(size=(25, 3, edges[-1]))
+    F2[:, :, 0] = 0.0                                    # a zero cross-product: +-0 signs
+    i, j = rng.integers(0, 30, size=20), rng.integers(0, 25, size=20)
+    for run, Q in zip(runs, fit_block_maps(F1, F2, i, j, runs)):
+        w = run.stop - run.start
+        want = orthogonal_procrustes(F2[j][:, :, run].reshape(-1, w), F1[i][:, :, run].reshape(-1, w))[0]
+        assert np.array_equal(Q, want)

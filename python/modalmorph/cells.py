@@ -252,11 +252,11 @@ def _gap_length(gap: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", gap, gap))
 
 
-def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str, query: np.ndarray,
-                         shape: np.ndarray) -> np.ndarray:
-    """Distance of every query point to the nearest cell of its shape, exact, for shapes of few
-    cells (up to :data:`SMALL_CELLS`), where bounding every (query, cell) pair is cheaper than a
-    locator's k-d tree searches.
+def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
+                         query: np.ndarray) -> np.ndarray:
+    """Distance of every query point to the nearest cell of each of F shapes, exact, for shapes of
+    few cells (up to :data:`SMALL_CELLS`), where bounding every (query, cell) pair is cheaper than
+    a locator's k-d tree searches.
 
     Parameters
     ----------
@@ -265,13 +265,11 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str, query
     cells : (c, 2|3) int array
         Their segments or triangles (``kind``, see :func:`cells_of`).
     query : (p, dim) float array
-        Query points, same unit.
-    shape : (p,) int array
-        Which shape (0..F-1) each query point is measured against.
+        Query points, same unit, measured against every shape.
 
     Returns
     -------
-    (p,) float array
+    (F, p) float array
         Distances, same unit: those :meth:`CellLocator.query` returns (the same arithmetic on the
         same nearest cell).
 
@@ -281,38 +279,31 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str, query
     """
     points = np.asarray(points, dtype=np.float64)
     query = np.asarray(query, dtype=np.float64)
+    count, dim = points.shape[0], points.shape[2]
     corners = points[:, cells]                                         # (F, c, k, dim)
     centroids = corners.mean(axis=2)
     radius = np.sqrt(np.max(np.sum((corners - centroids[:, :, None]) ** 2, axis=3), axis=2))
-    rows = max(1, PAIR_BLOCK // len(cells))
-    pair_q, pair_s, pair_c = [], [], []
-    for f in range(len(points)):
-        own = np.flatnonzero(shape == f)
-        for start in range(0, len(own), rows):
-            block = own[start:start + rows]
-            d = cdist(query[block], centroids[f])
-            upper = d.min(axis=1)
-            # Slack for the rounding of the bounds: it only lets a few more pairs through.
-            slack = 1e-9 * (upper + radius[f].max())
-            qi, ci = np.nonzero(d - radius[f] <= (upper + slack)[:, None])
-            pair_q.append(block[qi])
-            pair_s.append(np.full(len(qi), f))
-            pair_c.append(ci)
-    qi, si, ci = (np.concatenate(x) for x in (pair_q, pair_s, pair_c))
-    if np.any(qi[1:] < qi[:-1]):                                       # queries not shape-major
-        order = np.argsort(qi, kind="stable")
-        qi, si, ci = qi[order], si[order], ci[order]
-    at = np.transpose(corners[si, ci], (2, 1, 0))                      # (dim, k, pairs)
-    a, ab = at[:, 0], at[:, 1] - at[:, 0]
-    if kind == "segments":
-        ac, gram = None, (_dot(ab, ab),)
-    else:
-        ac = at[:, 2] - at[:, 0]
-        gram = (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
-    dist = _gap_length(_closest_on(query[qi], a, ab, ac, gram) - query[qi])
-    out = np.empty(len(query))
-    first = np.flatnonzero(np.concatenate([[True], qi[1:] != qi[:-1]]))
-    out[qi[first]] = np.minimum.reduceat(dist, first)
+    # Slack for the rounding of the bounds: it only lets a few more pairs through.
+    slack = 1e-9 * radius.max(axis=1)[:, None]
+    out = np.empty((count, len(query)))
+    rows = max(1, PAIR_BLOCK // (count * len(cells)))
+    for start in range(0, len(query), rows):
+        q = query[start:start + rows]
+        d = cdist(q, centroids.reshape(-1, dim)).reshape(len(q), count, -1).transpose(1, 0, 2)
+        upper = d.min(axis=2)                                          # (F, b)
+        fi, qi, ci = np.nonzero(d - radius[:, None, :] <= (upper * (1.0 + 1e-9) + slack)[..., None])
+        at = np.transpose(corners[fi, ci], (2, 1, 0))                  # (dim, k, pairs)
+        a, ab = at[:, 0], at[:, 1] - at[:, 0]
+        if kind == "segments":
+            ac, gram = None, (_dot(ab, ab),)
+        else:
+            ac = at[:, 2] - at[:, 0]
+            gram = (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+        dist = _gap_length(_closest_on(q[qi], a, ab, ac, gram) - q[qi])
+        # Pairs come (shape, query)-major: each run of one (shape, query) is reduced to its minimum.
+        key = fi * len(q) + qi
+        first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+        out[fi[first], start + qi[first]] = np.minimum.reduceat(dist, first)
     return out
 
 

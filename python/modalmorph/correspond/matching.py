@@ -109,7 +109,11 @@ def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray
     for run in runs:
         a = A[:, :, run].reshape(-1, run.stop - run.start)
         b = B[:, :, run].reshape(-1, run.stop - run.start)
-        u, _, vt = svd((b.T @ a).T, check_finite=False)
+        m = (b.T @ a).T
+        if m.shape == (1, 1):                 # a single mode: LAPACK's u @ vt is m's sign (+-0 too)
+            maps.append(np.copysign(np.ones((1, 1)), m))
+            continue
+        u, _, vt = svd(m, check_finite=False)
         maps.append(u @ vt)
     return maps
 

@@ -11,13 +11,14 @@ from modalmorph.fem.gaussian import nodal_matrices
 from modalmorph.fem.modes import gaussian_modes, literal_gaussian_modes, zero_rounding
 from modalmorph.fem.rigid import rigid_basis, rigid_fields
 from modalmorph.geometry import frame_of, mean_spacing
-from modalmorph.io.vtkio import read_polydata, shape_from_polydata
 from modalmorph.materials import Material
 
 MAT = Material(E=2.0, nu=0.35, rho=1.5)
 
 
 def _sunnybrook_lv():
+    pytest.importorskip("vtkmodules")
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     path = (Path(mm.__file__).parent / "data" / "sunnybrook" / "SC-HF-I-07" / "2d" / "slice03_ED.vtp")
     return shape_from_polydata(read_polydata(path)).points[::4]
 

@@ -380,3 +380,18 @@ def test_posterior_exp_is_numpys_exp(seed, spread):
     x = -np.random.default_rng(seed).exponential(spread, size=(40, 50))
     x[0, :3] = [EXP_ZERO, np.nextafter(EXP_ZERO, 0), -745.1332]
     assert np.array_equal(_exp(x), np.exp(x))
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), weighted=st.booleans())
+def test_kabsch_equals_scipy_align_vectors(seed, weighted):
+    """geometry.kabsch against Rotation.align_vectors on random weighted 3D point pairs."""
+    from modalmorph.geometry import kabsch
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(20, 3))
+    b = a @ Rotation.random(random_state=seed).as_matrix().T + 0.1 * rng.normal(size=(20, 3))
+    w = rng.uniform(0.1, 2.0, size=20) if weighted else None
+    R = kabsch(a, b, w)
+    np.testing.assert_allclose(R, Rotation.align_vectors(b, a, weights=w)[0].as_matrix(), atol=1e-9)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) > 0

@@ -5,7 +5,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.transform import Rotation
 
 from .errors import ModalMorphError
 
@@ -57,6 +56,21 @@ class Similarity:
         return self.scale * x @ self.rotation.T + self.translation
 
 
+def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """The proper rotation R (3, 3) minimising sum_k w_k |b_k - R a_k|^2 (Kabsch): from the SVD
+    of B = sum_k w_k b_k a_k^T, R = U diag(1, 1, det(U V^T)) V^T.
+
+    What :meth:`scipy.spatial.transform.Rotation.align_vectors` computes (to rounding), written
+    out because the EM refinement fits a rotation in every iteration and align_vectors' input
+    handling costs 0.2-0.35 ms a call against 0.02 ms for one 3 x 3 SVD.
+    """
+    B = (b if weights is None else np.asarray(weights, dtype=np.float64)[:, None] * b).T @ a
+    U, _, Vt = np.linalg.svd(B)
+    D = np.ones(3)
+    D[2] = np.sign(np.linalg.det(U @ Vt)) or 1.0
+    return (U * D) @ Vt
+
+
 def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
                    weights: np.ndarray | None = None,
                    prior: tuple[np.ndarray, float] | None = None) -> Similarity:
@@ -66,9 +80,8 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
     its posterior masses); None weighs every pair equally.  ``prior`` = (R0, k), k >= 0: the
     rotation maximises tr(R^T (C + k R0)) instead of tr(R^T C), C the weighted cross-covariance
     of the centred pairs (a matrix von Mises-Fisher prior of concentration k about R0, in the
-    units of C); centroids and scale are those of the pairs alone.  3D uses
-    :meth:`scipy.spatial.transform.Rotation.align_vectors`; 2D the closed-form angle
-    (align_vectors on a plane could return a reflection as a 3D turn-over).
+    units of C); centroids and scale are those of the pairs alone.  3D uses :func:`kabsch`; 2D
+    the closed-form angle.
     """
     if len(x) < 2:
         raise ModalMorphError("a similarity transform needs at least 2 matched pairs")
@@ -99,7 +112,7 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
         c, s = np.cos(angle), np.sin(angle)
         R = np.array([[c, -s], [s, c]])
     else:
-        R = Rotation.align_vectors(pb, pa, weights=pw)[0].as_matrix()
+        R = kabsch(pa, pb, pw)
     ra = aw @ R.T
     denom = float(np.sum(aw * a))
     scale = float(np.sum(ra * b) / denom) if with_scale and denom > 0 else 1.0

@@ -164,3 +164,17 @@ def test_bent_thin_surface_morph_does_not_flip(element, bend):
     assert q["flipped"] == 0 and m.metrics["folds"] == 0, q
     assert not failures(q), q
     assert set(BOUNDS) >= {"crossings", "flipped"}
+
+
+def test_paper_goals_are_kept_as_the_paper_defines_them(surface_pair):
+    """refine='none' (the paper's targets, not on the target's cells: matched target nodes and
+    neighbourhood means) is not reordered or relaxed: the goals of the morph are the paper's."""
+    from modalmorph.correspond.unmatched import node_targets
+    from modalmorph.geometry import mean_spacing
+    S, T = surface_pair.source, surface_pair.target
+    radius = 6.0 * mean_spacing(T.points)
+    m = mm.morph(S, T, refine="none", radius=radius)
+    paper, _ = node_targets(S.points, T.points, m.match.target_index, radius)
+    assert m.params["goals_moved"] == 0
+    np.testing.assert_allclose(m.targets, paper, atol=1e-9 * np.ptp(T.points))
+    assert flipped_triangles(paper, S.points, S.triangles()) > 0

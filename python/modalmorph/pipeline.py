@@ -290,13 +290,15 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
     def on_target(points: np.ndarray) -> np.ndarray:
         return f1.apply(target_cells.query(f1.undo(points)).points)
 
+    # Goals on the target's cells are made fold-free; the paper's goals (refine='none': matched
+    # target nodes and neighbourhood means, not on the cells) are kept as the paper defines them.
     def fold_free(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return f1.apply(fold_free_goals(S, T, f1.undo(points), weights, target_cells))
 
     sol = solve(body, f1.apply(goals), confidence, on_target,
                 opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
                 opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None,
-                untangle=fold_free)
+                untangle=None if opts.refine == "none" else fold_free)
     frames = f1.undo(sol.frames)
     if not np.all(np.isfinite(frames)):
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")

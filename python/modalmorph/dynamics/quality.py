@@ -33,8 +33,11 @@ from ..shape import Shape
 
 #: Vertices queried per direction on the intermediate frames of large shapes (an evenly strided
 #: sample; the final frame is always measured on every vertex): the per-frame distances of a
-#: 100,000-vertex surface would otherwise take seconds per frame.
-DISTANCE_SAMPLE = 20_000
+#: 100,000-vertex surface would otherwise take seconds per frame.  On Conte69 100,000 -> 90,000
+#: (20 frames) the metrics took 35 CPU s with 20,000 and 15 s with 5,000, out of a 60-s budget
+#: for match and morph; a strided 5,000 still covers every region of the surface (one vertex in
+#: 20 there).
+DISTANCE_SAMPLE = 5_000
 
 #: Vertices, cells or target vertices per frame times frames measured in one vectorised pass
 #: (see :func:`_frame_groups`): every frame of a paper-size morph at once.

@@ -303,8 +303,8 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
                       **options) -> Registration:
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
-    Started from ``start`` (the similarity fitted to the modal matches: the orientation the modal
-    stage settled on) with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the modal
+    Started from ``start`` (the similarity fitted to the modal matches, or the given orientation
+    when they are uninformative: :data:`modalmorph.correspond.vertices.INFORMATIVE_OBJECTIVE`) with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the modal
     start sets the basin and the data the rest.  Two paths leave the start: the modes free from
     the first step, and the similarity settled first with the modes released from its end; the
     one with the smaller final sigma^2 is kept.  Coarse to fine: the EM runs with the exact
@@ -319,10 +319,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     pick = (lambda a, b: None) if normals is None else (lambda a, b: (normals[0][a], normals[1][b]))
     coarse = dict(options, neighbours=None, normals=pick(c1, c2))
     sigma2 = spread_variance(start.apply(X), Z)
-    # Two EM paths from the modal start: the modes free from the first step, and the similarity
-    # settled first (the modes then released from its basin).  Free modes let a near-circular
-    # contour slide round before the rotation has settled (Sunnybrook HF slice 3: 0.67, staged
-    # 0.98); a similarity alone can lock into the wrong spin of a twisted ventricle (CAP ED -> ES:
+    # Two EM paths from the start: the modes free from the first step, and the similarity settled
+    # first under the rotation prior (the modes then released from its basin).  Free modes let a
+    # near-circular contour slide round before the rotation has settled (Sunnybrook HF slice 3:
+    # 0.67, staged 0.97); a similarity alone can lock into the wrong spin of a twisted ventricle (CAP ED -> ES:
     # staged 0.23, free 0.53).  Both are local optima of one model, so the better fit, the smaller
     # final sigma^2, is kept (on the small bench cases it kept the more precise path wherever the
     # two differed by more than 0.02).

@@ -304,8 +304,9 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
     Started from ``start`` (the similarity fitted to the modal matches, or the given orientation
-    when they are uninformative: :data:`modalmorph.correspond.vertices.INFORMATIVE_OBJECTIVE`) with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the modal
-    start sets the basin and the data the rest.  Two paths leave the start: the modes free from
+    when they are uninformative: :data:`modalmorph.correspond.vertices.INFORMATIVE_OBJECTIVE`)
+    with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the start sets the basin
+    and the data the rest.  Two paths leave the start: the modes free from
     the first step, and the similarity settled first with the modes released from its end; the
     one with the smaller final sigma^2 is kept.  Coarse to fine: the EM runs with the exact
     posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
@@ -322,10 +323,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     # Two EM paths from the start: the modes free from the first step, and the similarity settled
     # first under the rotation prior (the modes then released from its basin).  Free modes let a
     # near-circular contour slide round before the rotation has settled (Sunnybrook HF slice 3:
-    # 0.67, staged 0.97); a similarity alone can lock into the wrong spin of a twisted ventricle (CAP ED -> ES:
-    # staged 0.23, free 0.53).  Both are local optima of one model, so the better fit, the smaller
-    # final sigma^2, is kept (on the small bench cases it kept the more precise path wherever the
-    # two differed by more than 0.02).
+    # 0.67, staged 0.97); a similarity alone can lock into the wrong spin of a twisted ventricle
+    # (CAP ED -> ES: staged 0.23, free 0.53).  Both are local optima of one model, so the better
+    # fit, the smaller final sigma^2, is kept (on the small bench cases it kept the more precise
+    # path wherever the two differed by more than 0.02).
     direct = register(X, Z, Phi[c1], lam, start, sigma2, **coarse)
     pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **dict(coarse, spin=SPIN_PRIOR))
     staged = register(X, Z, Phi[c1], lam, pre.similarity, pre.sigma2, **coarse)

@@ -324,9 +324,9 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     # first under the rotation prior (the modes then released from its basin).  Free modes let a
     # near-circular contour slide round before the rotation has settled (Sunnybrook HF slice 3:
     # 0.67, staged 0.97); a similarity alone can lock into the wrong spin of a twisted ventricle
-    # (CAP ED -> ES: staged 0.23, free 0.53).  Both are local optima of one model, so the better
-    # fit, the smaller final sigma^2, is kept (on the small bench cases it kept the more precise
-    # path wherever the two differed by more than 0.02).
+    # (CAP ED -> ES: staged 0.38, free 0.53).  Both are local optima of one model, so the better
+    # fit, the smaller final sigma^2, is kept (on the nine small bench cases it kept the more
+    # precise path every time the two differed).
     direct = register(X, Z, Phi[c1], lam, start, sigma2, **coarse)
     pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **dict(coarse, spin=SPIN_PRIOR))
     staged = register(X, Z, Phi[c1], lam, pre.similarity, pre.sigma2, **coarse)

@@ -81,17 +81,22 @@ def _sunnybrook():
 SUNNYBROOK = [f"{c}-{i}" for c in ("SC-HF-I-07", "SC-N-02") for i in range(1, 9)]
 
 
-@pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
-def test_sunnybrook_slice_transitions_are_bounded(index):
-    """Every embedded slice pair at full resolution, each with one of the Sclaroff configurations
-    in turn (all of them, both elements, are in bench/bench_transitions.py)."""
+def _slice_run(index: int, element: str):
+    """Embedded Sunnybrook pair ``index`` morphed with the ``element``'s configuration number
+    index % 4: (name, configuration, quality); skipped when the slice is not embedded."""
     pairs = _sunnybrook()
     if index >= len(pairs):
         pytest.skip("slice not embedded")
     name, S, T = pairs[index]
-    config = [c for c in CONFIGS if c["element"] == "sclaroff"][index % 4]
-    m = mm.morph(S, T, **_options(config, S))
-    q = quality(m, S, T)
+    config = [c for c in CONFIGS if c["element"] == element][index % 4]
+    return name, config, quality(mm.morph(S, T, **_options(config, S)), S, T)
+
+
+@pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
+def test_sunnybrook_slice_transitions_are_bounded(index):
+    """Every embedded slice pair at full resolution, each with one of the Sclaroff configurations
+    in turn (all of them, both elements, are in bench/bench_transitions.py)."""
+    name, config, q = _slice_run(index, "sclaroff")
     assert not [k for k in failures(q) if k in BOUNDS], (name, config, q)
 
 
@@ -100,13 +105,7 @@ def test_sunnybrook_slice_transitions_on_bars_are_bounded(index):
     """The same pairs on the bar element, each with one of its configurations in turn: within
     every bound, no crossing in any frame (before fold-free goals 5 of the 64 bar runs crossed,
     on slices 4 and 8 of SC-N-02; bench/bench_transitions.py)."""
-    pairs = _sunnybrook()
-    if index >= len(pairs):
-        pytest.skip("slice not embedded")
-    name, S, T = pairs[index]
-    config = [c for c in CONFIGS if c["element"] == "axial"][index % 4]
-    m = mm.morph(S, T, **_options(config, S))
-    q = quality(m, S, T)
+    name, config, q = _slice_run(index, "axial")
     assert not failures(q), (name, config, q)
 
 

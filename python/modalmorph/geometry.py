@@ -56,6 +56,13 @@ class Similarity:
         return self.scale * x @ self.rotation.T + self.translation
 
 
+def triangle_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unnormalised normals (x1 - x0) x (x2 - x0) of triangles (t, 3) over vertices (..., n, 3),
+    (..., t, 3): twice each triangle's area, oriented by its vertex order; stacked frames too."""
+    a = points[..., triangles[:, 0], :]
+    return np.cross(points[..., triangles[:, 1], :] - a, points[..., triangles[:, 2], :] - a)
+
+
 def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
     """The proper rotation R (3, 3) minimising sum_k w_k |b_k - R a_k|^2 (Kabsch): from the SVD
     of B = sum_k w_k b_k a_k^T, R = U diag(1, 1, det(U V^T)) V^T.

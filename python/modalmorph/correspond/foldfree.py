@@ -37,7 +37,7 @@ import numpy as np
 from scipy import sparse
 
 from ..cells import CellLocator
-from ..geometry import fit_similarity
+from ..geometry import fit_similarity, triangle_normals
 from ..shape import Shape
 
 #: Smallest gap between the fitted arc-length parameters of two neighbouring goals, as a fraction
@@ -220,17 +220,13 @@ def _ordered_parameters(points: np.ndarray, s: np.ndarray, w: np.ndarray, target
     return np.mod(out, period) if target.closed else out
 
 
-def _normals(x: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    return np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]])
-
-
 def flipped(points: np.ndarray, goals: np.ndarray, triangles: np.ndarray,
             rotation: np.ndarray) -> np.ndarray:
     """Whether each goal triangle's normal points against (or is zero beside) its source
     normal turned by ``rotation`` (3, 3); source triangles of zero area are never flipped."""
-    n0 = _normals(points, triangles) @ rotation.T
+    n0 = triangle_normals(points, triangles) @ rotation.T
     ok = np.sum(n0 * n0, axis=1) > 0
-    return ok & (np.sum(_normals(goals, triangles) * n0, axis=1) <= 0)
+    return ok & (np.sum(triangle_normals(goals, triangles) * n0, axis=1) <= 0)
 
 
 def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.ndarray,

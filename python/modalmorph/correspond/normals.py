@@ -12,6 +12,7 @@ from typing import Optional
 
 import numpy as np
 
+from ..geometry import triangle_normals
 from ..shape import Shape
 
 
@@ -19,13 +20,12 @@ def cell_normals(points: np.ndarray, cells: np.ndarray) -> tuple[np.ndarray, np.
     """Unit normals (c, dim) and sizes (c,) of segments (2D, cells (c, 2)) or triangles (3D,
     cells (c, 3)); size = length or area, in the points' unit (^2).  Zero-size cells get a zero
     normal and size 0."""
-    p = points[cells]
     if cells.shape[1] == 2:
-        e = p[:, 1] - p[:, 0]
+        e = points[cells[:, 1]] - points[cells[:, 0]]
         raw = np.column_stack([-e[:, 1], e[:, 0]])
         size = np.linalg.norm(raw, axis=1)
     else:
-        raw = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        raw = triangle_normals(points, cells)
         size = 0.5 * np.linalg.norm(raw, axis=1)
     norm = np.linalg.norm(raw, axis=1)
     unit = np.divide(raw, norm[:, None], out=np.zeros_like(raw), where=norm[:, None] > 0)

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..cells import SMALL_CELLS, CellLocator, cells_of, small_cell_distances
 from ..errors import ModalMorphWarning
-from ..geometry import bbox_diagonal
+from ..geometry import bbox_diagonal, triangle_normals
 from ..shape import Shape
 
 #: Vertices queried per direction on the intermediate frames of large shapes (an evenly strided
@@ -190,13 +190,9 @@ def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: n
     if not len(triangles):
         return np.zeros(len(frames), dtype=np.int64)
 
-    def normals(x):                                       # (..., n, 3) -> (..., t, 3)
-        a = x[..., triangles[:, 0], :]
-        return np.cross(x[..., triangles[:, 1], :] - a, x[..., triangles[:, 2], :] - a)
-
-    n0 = normals(np.asarray(source, dtype=np.float64))
+    n0 = triangle_normals(np.asarray(source, dtype=np.float64), triangles)
     ok = np.sum(n0 * n0, axis=1) > 0                     # degenerate in the source: no orientation
-    facing = np.sum(normals(frames)[:, ok] * n0[ok], axis=2)
+    facing = np.sum(triangle_normals(frames, triangles)[:, ok] * n0[ok], axis=2)
     return np.count_nonzero(facing <= 0, axis=1).astype(np.int64)
 
 

@@ -8,13 +8,13 @@ as does :func:`surface_from_labels` (label images in, :mod:`modalmorph.io.labels
 from .errors import ModalMorphError, ModalMorphWarning
 from .materials import MATERIALS, Material
 from .options import DEFAULTS, Options
-from .pipeline import match, morph
+from .pipeline import Morpher, match, morph
 from .results import Match, Morph
 from .sequence import Sequence, sequence
 from .shape import Shape, merge_duplicates
 
 __version__ = "0.1.0"
-__all__ = ["match", "morph", "sequence", "Match", "Morph", "Sequence", "Shape", "Options", "DEFAULTS",
+__all__ = ["match", "morph", "Morpher", "sequence", "Match", "Morph", "Sequence", "Shape", "Options", "DEFAULTS",
            "Material", "MATERIALS", "ModalMorphError", "ModalMorphWarning", "merge_duplicates",
            "surface_from_labels", "__version__"]
 

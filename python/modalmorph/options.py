@@ -267,3 +267,19 @@ def _one_of(name: str, v, choices: tuple) -> None:
 
 
 DEFAULTS = Options()
+
+#: The options each stage reads, by stage (the names of ``Morph.timings``):
+#: :class:`modalmorph.pipeline.Morpher` re-solves only the stages whose options or shapes changed.
+#: "model" builds both models and their modes, "matching" the correspondence (modal matching,
+#: refinement, the paper's unmatched-node rule), "dynamics" the transition and its frames.
+STAGE_OPTIONS = {
+    "model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
+              "scale", "nodes"),
+    "matching": ("match_modes", "assignment", "max_affinity", "radius", "refine", "min_confidence"),
+    "dynamics": ("modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames", "tol"),
+}
+
+
+def stage_key(opts: Options, stage: str) -> tuple:
+    """The values of the options the stage ``stage`` reads (:data:`STAGE_OPTIONS`), comparable."""
+    return tuple(getattr(opts, name) for name in STAGE_OPTIONS[stage])

@@ -21,7 +21,7 @@ from .errors import ModalMorphError
 from .geometry import Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
-from .options import Options, make_options
+from .options import Options, make_options, stage_key
 from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
@@ -141,9 +141,9 @@ def _tick(progress: Progress, fraction: float, message: str) -> None:
         progress(float(fraction), message)
 
 
-def _build(source, target, opts: Options, progress: Progress, timings: dict) -> _Models:
+def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict) -> _Models:
+    """Both models and their modes, from shapes validated by :func:`prepare_shapes`."""
     t0 = time.perf_counter()
-    S, T = prepare_shapes(source, target, opts.dim)
     f1, f2 = frame_of(S.points), frame_of(T.points)
     X1, X2 = f1.apply(S.points), f2.apply(T.points)
     plan = plan_scale(S.n, T.n, S.dim, opts.element, opts.scale, opts.nodes)
@@ -238,6 +238,77 @@ def _mode_info(modes: Modes) -> dict:
     return dict(modes.info, count=modes.count)
 
 
+def _same_shape(a: Shape, b: Shape) -> bool:
+    """Whether two shapes have equal points and cells (exact: a re-solve must not be stale)."""
+    return (a.points.shape == b.points.shape and np.array_equal(a.points, b.points)
+            and _same_cells(a.lines, b.lines) and _same_cells(a.polys, b.polys))
+
+
+def _same_cells(a: tuple, b: tuple) -> bool:
+    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+
+
+class Morpher:
+    """Matches and morphs, re-solving only the stages whose inputs changed since its last call.
+
+    An interactive front end (a ParaView filter whose property is dragged, a Slicer panel) keeps
+    one Morpher: when only dynamics options change (``damping``, ``k``, ``frames``, ...) the
+    models, their modes and the correspondence of the previous call are reused, and when only
+    matching options change the models are.  A stage is reused only if both shapes are equal to
+    the previous ones (points and cells compared exactly, so a shape edited in place is seen) and
+    so are the options it and the stages before it read
+    (:data:`modalmorph.options.STAGE_OPTIONS`).  The results are those of a fresh :func:`morph`:
+    every stage is deterministic.  The stages reused are absent from the result's ``timings``.
+    """
+
+    def __init__(self) -> None:
+        self._shapes: Optional[tuple[Shape, Shape]] = None
+        self._model_key: Optional[tuple] = None
+        self._models: Optional[_Models] = None
+        self._match_key: Optional[tuple] = None
+        self._match: Optional[tuple[Match, ModalMatch]] = None
+
+    def _models_for(self, source, target, opts: Options, progress: Progress, timings: dict) -> _Models:
+        t0 = time.perf_counter()
+        S, T = prepare_shapes(source, target, opts.dim)
+        prepared = time.perf_counter() - t0
+        key = stage_key(opts, "model")
+        same = (self._models is not None and key == self._model_key
+                and _same_shape(S, self._shapes[0]) and _same_shape(T, self._shapes[1]))
+        if not same:
+            self._models = self._match = None     # freed before the new models are built
+            models = _build(S, T, opts, progress, timings)
+            self._shapes, self._model_key, self._models = (S, T), key, models
+            timings["model"] += prepared
+        return self._models
+
+    def _match_for(self, models: _Models, opts: Options, progress: Progress,
+                   timings: dict) -> tuple[Match, ModalMatch]:
+        key = stage_key(opts, "matching")
+        if self._match is None or key != self._match_key:
+            self._match = None
+            self._match, self._match_key = _match(models, opts, progress, timings), key
+        return self._match
+
+    def match(self, source, target, progress: Progress = None, **options) -> Match:
+        """:func:`match`, reusing the models of the previous call when they still apply."""
+        opts = make_options(**options)
+        timings: dict = {}
+        models = self._models_for(source, target, opts, progress, timings)
+        result, _ = self._match_for(models, opts, progress, timings)
+        _tick(progress, 1.0, "done")
+        return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
+
+    def morph(self, source, target, progress: Progress = None, **options) -> Morph:
+        """:func:`morph`, reusing the models and the correspondence of the previous call when
+        they still apply."""
+        opts = make_options(**options)
+        timings: dict = {}
+        models = self._models_for(source, target, opts, progress, timings)
+        result, mm = self._match_for(models, opts, progress, timings)
+        return _transition(models, result, mm, opts, progress, timings)
+
+
 def match(source, target, progress: Progress = None, **options) -> Match:
     """Modal matching of two shapes.
 
@@ -254,29 +325,27 @@ def match(source, target, progress: Progress = None, **options) -> Match:
     -------
     Match
     """
-    opts = make_options(**options)
-    timings: dict = {}
-    models = _build(source, target, opts, progress, timings)
-    result, _ = _match(models, opts, progress, timings)
-    _tick(progress, 1.0, "done")
-    return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
+    return Morpher().match(source, target, progress, **options)
 
 
 def morph(source, target, progress: Progress = None, **options) -> Morph:
     """Transitional shapes from ``source`` to ``target`` by Lagrange's equation.
 
     Parameters and options as for :func:`match`, plus the dynamics options (``modes_fraction``,
-    ``damping``, ``k``, ``cx``, ``cv``, ``dt``, ``steps``, ``tol``).
+    ``damping``, ``k``, ``cx``, ``cv``, ``dt``, ``steps``, ``tol``).  To re-solve as options change
+    (interactively), keep a :class:`Morpher`.
 
     Returns
     -------
     Morph
         Frames in the source's unit; frame 0 is the initial state (the source when cx = 0).
     """
-    opts = make_options(**options)
-    timings: dict = {}
-    models = _build(source, target, opts, progress, timings)
-    result, mm = _match(models, opts, progress, timings)
+    return Morpher().morph(source, target, progress, **options)
+
+
+def _transition(models: _Models, result: Match, mm: ModalMatch, opts: Options, progress: Progress,
+                timings: dict) -> Morph:
+    """The dynamics and the frames' metrics, from the models and their correspondence."""
     _tick(progress, 0.75, "dynamics")
     t0 = time.perf_counter()
     S, T, f1 = models.source, models.target, models.frame1

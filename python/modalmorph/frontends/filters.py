@@ -27,7 +27,7 @@ from vtkmodules.vtkCommonCore import vtkCommand, vtkOutputWindow
 from vtkmodules.vtkCommonDataModel import vtkDataObject, vtkPolyData
 from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 
-from .. import match, morph
+from ..pipeline import Morpher
 from ..errors import ModalMorphError
 from ..cells import CellLocator
 from ..options import DEFAULTS
@@ -210,6 +210,7 @@ class ModalMatchFilter(_ShapePairFilter):
 
     def __init__(self) -> None:
         super().__init__(n_outputs=2)
+        self._morpher = Morpher()                      # models reused while matching options change
 
     def RequestData(self, request, in_info, out_info) -> int:
         """Match the inputs and fill both outputs."""
@@ -217,7 +218,7 @@ class ModalMatchFilter(_ShapePairFilter):
             source_pd, target_pd = self._inputs()
             options = self.options()
             source, target = self._shapes(source_pd, target_pd, options["dim"])
-            result = match(source, target, progress=self._progress, **options)
+            result = self._morpher.match(source, target, progress=self._progress, **options)
         except Exception as exc:  # noqa: BLE001 -- nothing may escape into ParaView
             return self._fail(exc, out_info)
         matched = vtkPolyData.GetData(out_info, 0)
@@ -328,6 +329,7 @@ class LagrangeMorphFilter(_TemporalFilter):
     def __init__(self) -> None:
         super().__init__(n_inputs=2)
         self._target: tuple = ()                        # target Shape and its CellLocator
+        self._morpher = Morpher()                       # stages reused while later options change
 
     def _update_inputs(self) -> None:
         for port in (0, 1):
@@ -342,7 +344,7 @@ class LagrangeMorphFilter(_TemporalFilter):
         source_pd, target_pd = self._inputs()
         options = self.options()
         source, target = self._shapes(source_pd, target_pd, options["dim"])
-        solution = morph(source, target, progress=self._progress, **options)
+        solution = self._morpher.morph(source, target, progress=self._progress, **options)
         self._target = (target, CellLocator(target))
         return solution
 

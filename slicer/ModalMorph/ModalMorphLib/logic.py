@@ -87,7 +87,12 @@ class MorphLogic:
 
     Works in any vtkMRMLScene that knows vtkMRMLSequenceBrowserNode: in Slicer the Sequences
     module registers it; elsewhere ``vtkSlicerSequencesLogic().SetMRMLScene(scene)`` does.
+    One logic re-solves only what changed since its last run (:class:`modalmorph.Morpher`): an
+    Apply after a dynamics parameter changed reuses the models and the correspondence.
     """
+
+    def __init__(self) -> None:
+        self._morpher = modalmorph.Morpher()
 
     def run(self, source_node, target_node, options: Optional[Mapping[str, Any]] = None,
             progress: Optional[Progress] = None) -> MorphNodes:
@@ -127,7 +132,8 @@ class MorphLogic:
         source = shape_from_polydata(source_pd, dim=dim, name=f"source model '{source_node.GetName()}'")
         target = shape_from_polydata(target_pd, dim=dim, name=f"target model '{target_node.GetName()}'")
         report = progress or (lambda fraction, message: None)
-        morph = modalmorph.morph(source, target, progress=_scaled(report, 0.0, ENGINE_SHARE), **options)
+        morph = self._morpher.morph(source, target, progress=_scaled(report, 0.0, ENGINE_SHARE),
+                                    **options)
         base = f"{source_node.GetName()} to {target_node.GetName()}"
         report(ENGINE_SHARE, "Writing the sequence")
         # Everything that can still fail, the last progress report (a cancel) included, runs where

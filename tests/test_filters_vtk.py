@@ -293,6 +293,19 @@ def test_morph_solves_once_per_input_or_property_change(contours):
     assert alg.GetSolveCount() == 3
 
 
+def test_a_dragged_dynamics_property_reuses_the_models_and_the_match(contours):
+    alg = _connect(filters.LagrangeMorphFilter(), *contours)
+    _time_steps(alg)
+    assert "modes" in alg._solve().timings
+    for k in (3.0, 3.5, 4.0):                  # the load stiffness slider dragged
+        alg.SetLoadStiffness(k)
+        _time_steps(alg)
+        solution = alg._solve()
+        assert set(solution.timings) == {"dynamics", "metrics"}
+        source, target = (shape_from_polydata(pd, dim=2) for pd in contours)
+        np.testing.assert_array_equal(solution.frames, modalmorph.morph(source, target, k=k).frames)
+
+
 def test_morph_properties_reach_the_engine(contours):
     alg = _connect(filters.LagrangeMorphFilter(), *contours)
     alg.SetSteps(3)

@@ -33,8 +33,9 @@ PROXY_INPUTS = {"ModalMatchFilter": [("Source", "0"), ("Target", "1")],
                 "ModalSequenceFilter": [("Input", "0")]}
 GROUPS = {"Model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
                    "scale", "nodes"),
-          "Matching": ("match_modes", "assignment", "max_affinity", "refine", "min_confidence"),
-          "Dynamics": ("radius", "modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames",
+          "Matching": ("match_modes", "assignment", "max_affinity", "radius", "refine",
+                       "min_confidence"),
+          "Dynamics": ("modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames",
                        "tol")}
 BY_OPTION = {p.option: p for p in filters.PROPERTIES}
 
@@ -420,3 +421,14 @@ def test_match_filter_options(contours):
     expected = modalmorph.match(shape_from_polydata(contours[0]), shape_from_polydata(contours[1]),
                                 assignment="mutual", match_modes=6)
     np.testing.assert_array_equal(_array(alg.GetOutputDataObject(0), "MatchedTarget"), expected.target_index)
+    # The paper's rule for unmatched nodes reads the radius: a match filter property too.
+    alg.SetRefine("none")
+    positions = {}
+    for radius in (5.0, 60.0):
+        alg.SetRadius(radius)
+        alg.Update()
+        positions[radius] = _array(alg.GetOutputDataObject(0), "MatchedPosition")
+        expected = modalmorph.match(shape_from_polydata(contours[0]), shape_from_polydata(contours[1]),
+                                    assignment="mutual", match_modes=6, refine="none", radius=radius)
+        np.testing.assert_allclose(positions[radius][:, :2], expected.positions)
+    assert not np.allclose(positions[5.0], positions[60.0])

@@ -223,6 +223,15 @@
         </Documentation>
       </DoubleVectorProperty>
 
+      <DoubleVectorProperty name="Radius" command="SetRadius" number_of_elements="1"
+                            default_values="0" panel_visibility="advanced">
+        <DoubleRangeDomain name="range" min="0"/>
+        <Documentation>
+          Neighbourhood radius for the targets of unmatched nodes, in the input's length unit;
+          0 = automatic (twice the target's mean node spacing).
+        </Documentation>
+      </DoubleVectorProperty>
+
       <OutputPort name="Matched Source" index="0"/>
       <OutputPort name="Match Lines" index="1"/>
 
@@ -243,6 +252,7 @@
         <Property name="MatchModes"/>
         <Property name="Assignment"/>
         <Property name="MaxAffinity"/>
+        <Property name="Radius"/>
         <Property name="Refine"/>
         <Property name="MinConfidence"/>
       </PropertyGroup>
@@ -587,11 +597,11 @@
         <Property name="MatchModes"/>
         <Property name="Assignment"/>
         <Property name="MaxAffinity"/>
+        <Property name="Radius"/>
         <Property name="Refine"/>
         <Property name="MinConfidence"/>
       </PropertyGroup>
       <PropertyGroup label="Dynamics">
-        <Property name="Radius"/>
         <Property name="ModesFraction"/>
         <Property name="Damping"/>
         <Property name="LoadStiffness"/>
@@ -944,11 +954,11 @@
         <Property name="MatchModes"/>
         <Property name="Assignment"/>
         <Property name="MaxAffinity"/>
+        <Property name="Radius"/>
         <Property name="Refine"/>
         <Property name="MinConfidence"/>
       </PropertyGroup>
       <PropertyGroup label="Dynamics">
-        <Property name="Radius"/>
         <Property name="ModesFraction"/>
         <Property name="Damping"/>
         <Property name="LoadStiffness"/>

@@ -30,7 +30,7 @@ from vtkmodules.vtkCommonExecutionModel import vtkStreamingDemandDrivenPipeline
 from ..pipeline import Morpher
 from ..errors import ModalMorphError
 from ..cells import CellLocator
-from ..options import DEFAULTS
+from ..options import DEFAULTS, STAGE_OPTIONS
 from ..results import Match, Morph
 from ..shape import Shape
 from ..io.vtkio import (add_point_array, morph_frame, points_like, polydata_from_shape, polydata_points,
@@ -118,9 +118,7 @@ PROPERTIES = (
 )
 
 #: The options that matter to matching alone (the match filter's properties).
-MATCH_OPTIONS = ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass",
-                 "match_modes", "assignment", "max_affinity", "refine", "min_confidence", "dim", "scale",
-                 "nodes")
+MATCH_OPTIONS = STAGE_OPTIONS["model"] + STAGE_OPTIONS["matching"]
 
 
 def _accessors(prop: Property) -> tuple[Callable, Callable]:

@@ -2,6 +2,7 @@
 import warnings
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 import pytest
 from hypothesis import given, settings, strategies as st
 
@@ -88,20 +89,22 @@ def test_flipped_triangles(surface_pair):
     tris, x = S.triangles(), S.points
     assert len(tris)
     assert flipped_triangles(x, x, tris) == 0
-    # Mirrored in z, a normal n becomes (-nx, -ny, nz): those closer to horizontal flip.
-    n = np.cross(x[tris[:, 1]] - x[tris[:, 0]], x[tris[:, 2]] - x[tris[:, 0]])
-    horizontal = int(np.count_nonzero(n[:, 0] ** 2 + n[:, 1] ** 2 > n[:, 2] ** 2))
-    assert 0 < horizontal < len(tris)
-    assert flipped_triangles(x * [1, 1, -1], x, tris) == horizontal
     turn = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]])
     assert flipped_triangles(3 * x @ turn.T + 1, x, tris) == 0           # a similarity: none
-    # Fold one triangle's third vertex across its first side, within its plane.
+    # A turn past 90 degrees is not a fold either (against unturned normals 166 of 236
+    # triangles of the 120-node synthetic surface counted as flipped).
+    far = Rotation.from_rotvec(np.deg2rad(150.0) * np.array([1.0, 2.0, 2.0]) / 3.0).as_matrix()
+    assert flipped_triangles(x @ far.T, x, tris) == 0
+    # Fold one triangle's third vertex across its first side, within its plane: exactly it
+    # flips, turned or not.
     t = tris[0]
     side, rel = x[t[1]] - x[t[0]], x[t[2]] - x[t[0]]
     along = np.dot(rel, side) / np.dot(side, side) * side
     y = x.copy()
     y[t[2]] = x[t[0]] + along - (rel - along)
     assert flipped_triangles(y, x, tris[:1]) == 1
+    folded = flipped_triangles(y @ far.T, x, tris)
+    assert folded == flipped_triangles(y, x, tris) and 1 <= folded <= 7      # its neighbours may
 
 
 def test_distances_are_vertex_to_cell():
@@ -181,8 +184,12 @@ def _reference_metrics(frames, source, target, sample):
         if kind == "triangles":
             def normals(y):
                 return np.array([np.cross(y[b] - y[a], y[c] - y[a]) for a, b, c in cells])
+            # The source's normals turned with the frame (scipy's fit of the rotation).
+            turn = Rotation.align_vectors(x - x.mean(axis=0),
+                                          source.points - source.points.mean(axis=0))[0].as_matrix()
             n0, n1 = normals(source.points), normals(x)
-            out["flipped_triangles"].append(sum(1 for u, v in zip(n0, n1) if u @ u > 0 and u @ v <= 0))
+            out["flipped_triangles"].append(sum(1 for u, v in zip(n0, n1)
+                                                if u @ u > 0 and (turn @ u) @ v <= 0))
         else:
             out["flipped_triangles"].append(0)
     return out

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..cells import SMALL_CELLS, CellLocator, cells_of, small_cell_distances
 from ..errors import ModalMorphWarning
-from ..geometry import bbox_diagonal, triangle_normals
+from ..geometry import bbox_diagonal, kabsch, triangle_normals
 from ..shape import Shape
 
 #: Vertices queried per direction on the intermediate frames of large shapes (an evenly strided
@@ -178,8 +178,10 @@ def _segments_meet(a, b, c, d) -> np.ndarray:
 
 
 def flipped_triangles(points: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> int:
-    """Triangles whose normal at ``points`` points against (or is zero compared with) the
-    normal at ``source`` (3D; both (n, 3), the triangles (t, 3) vertex indices)."""
+    """Triangles turned inside out at ``points`` against ``source`` (3D; both (n, 3), the triangles
+    (t, 3) vertex indices): whose normal points against (or is zero beside) the source normal
+    turned by the rotation that best fits ``source`` onto ``points`` (Kabsch, about the
+    centroids), so a rigid turn of any angle flips none."""
     return int(frame_flipped_triangles(np.asarray(points, dtype=np.float64)[None], source, triangles)[0])
 
 
@@ -189,10 +191,13 @@ def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: n
     frames = np.asarray(frames, dtype=np.float64)
     if not len(triangles):
         return np.zeros(len(frames), dtype=np.int64)
-
-    n0 = triangle_normals(np.asarray(source, dtype=np.float64), triangles)
+    source = np.asarray(source, dtype=np.float64)
+    n0 = triangle_normals(source, triangles)
     ok = np.sum(n0 * n0, axis=1) > 0                     # degenerate in the source: no orientation
-    facing = np.sum(triangle_normals(frames, triangles)[:, ok] * n0[ok], axis=2)
+    centred = source - source.mean(axis=0)
+    turns = np.stack([kabsch(centred, f - f.mean(axis=0)) for f in frames])
+    turned = np.einsum("fab,tb->fta", turns, n0[ok])
+    facing = np.sum(triangle_normals(frames, triangles)[:, ok] * turned, axis=2)
     return np.count_nonzero(facing <= 0, axis=1).astype(np.int64)
 
 

@@ -8,7 +8,7 @@ from scipy.linalg import eigh, null_space
 
 import modalmorph as mm
 from modalmorph.fem.gaussian import nodal_matrices
-from modalmorph.fem.modes import gaussian_modes, literal_gaussian_modes, zero_rounding
+from modalmorph.fem.modes import _complement, _reflect, gaussian_modes, literal_gaussian_modes, zero_rounding
 from modalmorph.fem.rigid import rigid_basis, rigid_fields
 from modalmorph.geometry import frame_of, mean_spacing
 from modalmorph.materials import Material
@@ -48,6 +48,26 @@ def test_gaussian_elastic_modes_solve_the_nodal_problem_without_rigid_part(dim):
     residual = K @ phi - M @ phi * modes.values[n_r:]
     np.testing.assert_allclose(P.T @ residual, 0.0, atol=1e-6 * np.abs(K).max())
     assert np.all(np.diff(modes.values) >= 0)
+
+
+@pytest.mark.parametrize("rows", [6, 5])
+def test_householder_complement_is_the_null_space(rows):
+    """Q[:, rank:] of the pivoted QR spans scipy's null space of the constraint rows, also when a
+    row repeats (rank 5 of 6), and Q^T A Q's trailing block is Nul^T A Nul in that basis."""
+    rng = np.random.default_rng(rows)
+    C = rng.standard_normal((6, 40))
+    C[5] = C[0] * 2.0 if rows == 5 else C[5]
+    h, tau, rank = _complement(C)
+    assert rank == rows
+    Nul = _reflect(h, tau, np.eye(40)[:, rank:], "N")
+    expected = null_space(C)
+    assert Nul.shape == expected.shape
+    np.testing.assert_allclose(Nul.T @ Nul, np.eye(40 - rank), atol=1e-13)
+    np.testing.assert_allclose(expected @ (expected.T @ Nul), Nul, atol=1e-13)
+    X = rng.standard_normal((40, 40))
+    A = X + X.T
+    restricted = _reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:]
+    np.testing.assert_allclose(restricted, Nul.T @ A @ Nul, atol=1e-12)
 
 
 @pytest.mark.parametrize("which", ["contour", "surface", "sunnybrook"])

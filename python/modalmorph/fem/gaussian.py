@@ -39,21 +39,21 @@ def basis_stiffness(points: np.ndarray, sigma: float, material: Material) -> np.
     Diagonal block a: beta (I_aa + xi sum_{b != a} I_bb); off-diagonal: beta (alpha + xi) I_ab.
     """
     m, n = points.shape
-    diff = points[:, None, :] - points[None, :, :]
+    diff = points.T[:, :, None] - points.T[:, None, :]        # (n, m, m): diff[a] = (d_a)_kl
     s2 = sigma * sigma
-    root_g = np.exp(-np.einsum("klc,klc->kl", diff, diff) / (4.0 * s2))
+    root_g = np.exp(-np.einsum("akl,akl->kl", diff, diff) / (4.0 * s2))
     scale = np.pi ** (n / 2.0) * sigma ** (n - 2)
-    same = [scale * (0.5 - diff[:, :, a] ** 2 / (4.0 * s2)) * root_g for a in range(n)]
+    same = [scale * (0.5 - diff[a] ** 2 / (4.0 * s2)) * root_g for a in range(n)]
     beta, alpha, xi = material.beta, material.alpha, material.xi
     K = np.empty((n * m, n * m))
     for a in range(n):
-        for b in range(n):
-            if a == b:
-                block = same[a] + xi * sum(same[c] for c in range(n) if c != a)
-                block = beta * block
-            else:
-                block = -beta * (alpha + xi) * scale * diff[:, :, a] * diff[:, :, b] / (4.0 * s2) * root_g
+        block = same[a] + xi * sum(same[c] for c in range(n) if c != a)
+        K[a * m:(a + 1) * m, a * m:(a + 1) * m] = beta * block
+        for b in range(a + 1, n):
+            # Block (b, a) is the same matrix: d_a d_b is symmetric in a and b.
+            block = -beta * (alpha + xi) * scale * diff[a] * diff[b] / (4.0 * s2) * root_g
             K[a * m:(a + 1) * m, b * m:(b + 1) * m] = block
+            K[b * m:(b + 1) * m, a * m:(a + 1) * m] = block
     return K
 
 

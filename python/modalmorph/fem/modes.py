@@ -5,7 +5,8 @@ from dataclasses import dataclass, field, replace
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import eigh, null_space, solve_triangular
+from scipy.linalg import eigh, qr, solve_triangular
+from scipy.linalg.lapack import dormqr
 from scipy.sparse import coo_matrix, csc_matrix, csr_matrix, identity, kron
 from scipy.sparse.linalg import LinearOperator, eigsh, splu
 from scipy.spatial import cKDTree
@@ -144,26 +145,62 @@ def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: d
 
 
 def _basis_reduction(points: np.ndarray, sigma: float, material: Material) -> tuple[np.ndarray, np.ndarray]:
-    """B (dim m, dim r0): the Ms-orthonormal Ritz basis of the resolvable Gaussian fields, one block
-    per component (columns of Ms's eigenvectors with mass above :data:`MASS_RCOND` of the largest,
-    over the square root of that mass), and the projected stiffness B^T Ks B, symmetrised."""
+    """T (m, r0): the Ms-orthonormal Ritz basis of the resolvable Gaussian fields of one
+    component (columns of Ms's eigenvectors with mass above :data:`MASS_RCOND` of the largest,
+    over the square root of that mass), so that B = I_dim kron T; and the projected stiffness
+    A = B^T Ks B (dim r0, dim r0), exactly symmetric.
+
+    A is formed block by block, A_ab = T^T Ks_ab T for a <= b and A_ba = A_ab^T (Ks is
+    symmetric): the products with the zero-padded B cost 2 dim^2 / (dim + 1) times as many
+    operations (4.5 in 3D).
+    """
     m, dim = points.shape
     w, V = eigh(basis_mass(points, sigma, material))
     keep = w > MASS_RCOND * w.max()
     T = V[:, keep] / np.sqrt(w[keep])
     r0 = T.shape[1]
-    B = np.zeros((dim * m, dim * r0))
+    Ks = basis_stiffness(points, sigma, material)
+    A = np.empty((dim * r0, dim * r0))
     for a in range(dim):
-        B[a * m:(a + 1) * m, a * r0:(a + 1) * r0] = T
-    A = B.T @ basis_stiffness(points, sigma, material) @ B
-    return B, (A + A.T) / 2.0
+        left = T.T @ Ks[a * m:(a + 1) * m, a * m:]                  # T^T Ks_ab for b >= a
+        for b in range(a, dim):
+            block = left[:, (b - a) * m:(b - a + 1) * m] @ T
+            if a == b:
+                block = (block + block.T) / 2.0
+            A[a * r0:(a + 1) * r0, b * r0:(b + 1) * r0] = block
+            A[b * r0:(b + 1) * r0, a * r0:(a + 1) * r0] = block.T
+    return T, A
 
 
-def _nodal(G: np.ndarray, coeffs: np.ndarray) -> np.ndarray:
-    """Nodal displacements (m, dim, r) U = G c of component-major Gaussian coefficients."""
-    m = G.shape[0]
-    dim = coeffs.shape[0] // m
-    return np.stack([G @ coeffs[a * m:(a + 1) * m] for a in range(dim)], axis=1)
+def _per_component(T: np.ndarray, Z: np.ndarray) -> np.ndarray:
+    """(dim, p, r): T Z_a for every component block Z_a (r0 rows) of Z (dim r0, r), i.e. the
+    product (I_dim kron T) Z without forming the block-diagonal matrix; T is (p, r0)."""
+    return T @ Z.reshape(-1, T.shape[1], Z.shape[1])
+
+
+def _complement(C: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
+    """Householder QR of C^T with column pivoting, for a short wide C (k, N): the reflectors
+    (h, tau) of the orthogonal Q (N, N) in LAPACK's format, and the rank of C.
+
+    Q's last N - rank columns are an orthonormal basis of C's null space (the first ones span
+    its rows).  The rank counts the |R_ii| above max |R_ii| x max(k, N) x eps, the tolerance of
+    ``scipy.linalg.null_space`` on the singular values (the pivoted QR reveals the rank of k = 3
+    or 6 rows as well).
+    """
+    (h, tau), r, _ = qr(C.T, mode="raw", pivoting=True)
+    d = np.abs(np.diag(r))
+    tol = d.max(initial=0.0) * max(C.shape) * np.finfo(float).eps
+    return h, tau, int(np.count_nonzero(d > tol))
+
+
+def _reflect(h: np.ndarray, tau: np.ndarray, X: np.ndarray, trans: str) -> np.ndarray:
+    """Q X (``trans='N'``) or Q^T X (``'T'``) for the Q of :func:`_complement`, by LAPACK's dormqr.
+
+    The k reflectors are applied to X's columns in O(N k) each: forming Q and multiplying
+    would cost O(N^2) per column.
+    """
+    lwork = int(dormqr("L", trans, h, tau, X, -1)[1][0])     # workspace query
+    return dormqr("L", trans, h, tau, X, lwork)[0]
 
 
 def rigid_mass(points: np.ndarray, sigma: float, material: Material) -> float:
@@ -198,17 +235,22 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
     deformation (``bench/bench_rigid.py``).
     """
     m, dim = points.shape
-    B, A = _basis_reduction(points, sigma, material)
+    T, A = _basis_reduction(points, sigma, material)
     centre = points.mean(axis=0)
     R = rigid_basis(points, centre)                           # node-major (m dim, n_r)
     R_cm = R.reshape(m, dim, -1).transpose(1, 0, 2).reshape(dim * m, -1)   # component-major
-    # Elastic directions: Gaussian fields whose nodal values G c have no rigid part, R^T G c = 0.
-    G = gaussian_matrix(points, sigma)
-    Nul = null_space(np.concatenate([R_cm[a * m:(a + 1) * m].T @ G for a in range(dim)], axis=1) @ B)
-    values, Y = eigh(Nul.T @ A @ Nul)
+    # Elastic directions: Gaussian fields whose nodal values G c have no rigid part, R^T G c = 0;
+    # in the reduced basis, c = B y, the null space Nul = Q[:, rank:] of the n_r rows R_a^T G T.
+    GT = gaussian_matrix(points, sigma) @ T                   # nodal values of the basis fields
+    h, tau, rank = _complement(np.concatenate([R_cm[a * m:(a + 1) * m].T @ GT for a in range(dim)],
+                                              axis=1))
+    # Nul^T A Nul is the trailing block of Q^T A Q = Q^T (Q^T A)^T (A symmetric), and Nul Y = Q
+    # [0; Y]: a few reflections instead of products with a dense Nul (eigh reads one triangle).
+    values, Y = eigh(_reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:])
     values = zero_rounding(values)
-    coeffs = B @ (Nul @ Y)
-    elastic = _nodal(G, coeffs)
+    Z = _reflect(h, tau, np.concatenate([np.zeros((rank, values.size)), Y]), "N")
+    coeffs = _per_component(T, Z).reshape(dim * m, -1)
+    elastic = _per_component(GT, Z).transpose(1, 0, 2)
     n_r = R.shape[1]
     Q, tri = np.linalg.qr(R)
     mass = rigid_mass(points, sigma, material)
@@ -223,7 +265,7 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
     frac, _ = classify_rigid(points, all_values, vectors)
     rigid = np.arange(all_values.size) < n_r
     info = dict(solver="dense eigh in the Gaussian basis, exact rigid modes", basis_size=m,
-                basis_kept=int(B.shape[1] // dim), zero_energy_modes=n_r,
+                basis_kept=int(T.shape[1]), zero_energy_modes=n_r,
                 rigid_modes=list(range(n_r)))
     return Modes(values=all_values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info,
                  coefficients=np.concatenate([np.zeros((dim * m, n_r)), coeffs], axis=1),
@@ -241,12 +283,13 @@ def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material)
     rigid.  The engine does not use it
     (``bench/bench_rigid.py`` compares the two).
     """
-    B, A = _basis_reduction(points, sigma, material)
+    T, A = _basis_reduction(points, sigma, material)
     values, Y = eigh(A)
-    coeffs = B @ Y
-    modes = _finish(points, values, _nodal(gaussian_matrix(points, sigma), coeffs),
+    coeffs = _per_component(T, Y).reshape(-1, values.size)
+    nodal = _per_component(gaussian_matrix(points, sigma) @ T, Y).transpose(1, 0, 2)
+    modes = _finish(points, values, nodal,
                     dict(solver="dense eigh in the Gaussian basis (literal element)",
-                         basis_size=points.shape[0], basis_kept=int(B.shape[1] // points.shape[1])))
+                         basis_size=points.shape[0], basis_kept=int(T.shape[1])))
     order = np.argsort(values, kind="stable")
     return replace(modes, coefficients=coeffs[:, order])
 

@@ -48,6 +48,18 @@ def test_matching_options_reuse_the_models_only(contour_pair):
     assert "matching" in morpher.morph(S, T).timings
 
 
+@pytest.mark.parametrize("which", ["contour", "surface"])
+def test_every_matching_option_change_gives_a_fresh_morphs_result(which, contour_pair, surface_pair):
+    """Whatever a stage computes for later stages (e.g. only the modes the matching reads) must
+    follow the options: each change, one after another on one Morpher, equals a fresh morph."""
+    pair = contour_pair if which == "contour" else surface_pair
+    S, T = pair.source, pair.target
+    morpher = mm.Morpher()
+    for options in (dict(), dict(match_modes=40), dict(match_modes=8), dict(match_modes=40, max_affinity=2.0),
+                    dict(assignment="mutual", refine="none", radius=0.2 * np.ptp(T.points))):
+        _same(morpher.morph(S, T, **options), mm.morph(S, T, **options))
+
+
 def test_changed_shapes_or_model_options_rebuild(contour_pair):
     S, T = contour_pair.source, contour_pair.target
     morpher = mm.Morpher()

@@ -270,12 +270,13 @@ DEFAULTS = Options()
 
 #: The options each stage reads, by stage (the names of ``Morph.timings``):
 #: :class:`modalmorph.pipeline.Morpher` re-solves only the stages whose options or shapes changed.
-#: "model" builds both models and their modes, "matching" the correspondence (modal matching,
-#: refinement, the paper's unmatched-node rule), "dynamics" the transition and its frames.
+#: "model" builds both models and their modes (``match_modes`` is its option: the target's modes
+#: are needed up to those the matching compares), "matching" the correspondence (modal matching, refinement,
+#: the paper's unmatched-node rule), "dynamics" the transition and its frames.
 STAGE_OPTIONS = {
     "model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
-              "scale", "nodes"),
-    "matching": ("match_modes", "assignment", "max_affinity", "radius", "refine", "min_confidence"),
+              "scale", "nodes", "match_modes"),
+    "matching": ("assignment", "max_affinity", "radius", "refine", "min_confidence"),
     "dynamics": ("modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames", "tol"),
 }
 

@@ -121,8 +121,10 @@ def test_dense_unwarped_surface_matches_within_half_a_spacing():
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), widths=st.lists(st.integers(1, 6), min_size=1, max_size=6))
 def test_block_maps_are_scipys_procrustes(seed, widths):
-    """fit_block_maps (its own svd call, the sign for single modes) is scipy's
-    orthogonal_procrustes, bit for bit, block by block."""
+    """fit_block_maps (one cross-product, a batched svd per block width, the sign for single
+    modes) attains each block's orthogonal Procrustes optimum, tr(Q^T M) = the sum of M's singular
+    values, and is scipy's orthogonal_procrustes to rounding where that is unique (M regular);
+    a single mode's map is the sign of its cross-product, +-0 included."""
     from scipy.linalg import orthogonal_procrustes
     from modalmorph.correspond.matching import fit_block_maps
     rng = np.random.default_rng(seed)
@@ -133,5 +135,15 @@ def test_block_maps_are_scipys_procrustes(seed, widths):
     i, j = rng.integers(0, 30, size=20), rng.integers(0, 25, size=20)
     for run, Q in zip(runs, fit_block_maps(F1, F2, i, j, runs)):
         w = run.stop - run.start
-        want = orthogonal_procrustes(F2[j][:, :, run].reshape(-1, w), F1[i][:, :, run].reshape(-1, w))[0]
-        assert np.array_equal(Q, want)
+        a, b = F2[j][:, :, run].reshape(-1, w), F1[i][:, :, run].reshape(-1, w)
+        M = a.T @ b
+        if w == 1:
+            assert np.array_equal(Q, orthogonal_procrustes(a, b)[0])
+            continue
+        np.testing.assert_allclose(Q @ Q.T, np.eye(w), atol=1e-12)
+        singular = np.linalg.svd(M, compute_uv=False)
+        assert np.sum(Q * M) == pytest.approx(np.sum(singular), rel=1e-12)
+        if singular[-1] > 1e-8 * singular[0]:
+            np.testing.assert_allclose(Q, orthogonal_procrustes(a, b)[0], atol=1e-10)
+
+

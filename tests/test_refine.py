@@ -183,6 +183,27 @@ def test_modal_m_step_solves_the_regularised_normal_equations():
     np.testing.assert_allclose(w, np.linalg.lstsq(lhs, rhs, rcond=None)[0], rtol=1e-9)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("spin", [0.0, 5.0])
+def test_similarity_m_step_is_the_weighted_fit_to_the_virtual_targets(dim, spin):
+    """m_step_similarity, written from the posterior sums, is geometry.fit_similarity of the
+    deformed source onto zhat = PZ / P1 with weights P1 (and the same rotation prior), to
+    rounding; a point of zero mass changes nothing."""
+    rng = np.random.default_rng(dim)
+    U, P1 = rng.normal(size=(25, dim)), rng.uniform(0.1, 1.0, 25)
+    P1[3] = 0.0
+    zhat = U @ rng.normal(size=(dim, dim)) + 0.1 * rng.normal(size=(25, dim))
+    PZ = P1[:, None] * zhat
+    R0 = Rotation.from_rotvec([0.0, 0.0, 0.4]).as_matrix()[:dim, :dim]
+    prior = (R0, spin) if spin else None
+    got = refine.m_step_similarity(U, P1, PZ, prior)
+    live = P1 > 0
+    want = fit_similarity(U[live], zhat[live], weights=P1[live], prior=prior)
+    np.testing.assert_allclose(got.rotation, want.rotation, atol=1e-12)
+    assert got.scale == pytest.approx(want.scale, rel=1e-12)
+    np.testing.assert_allclose(got.translation, want.translation, atol=1e-12)
+
+
 def test_weighted_similarity_ignores_zero_weights_and_equals_unweighted_for_equal_weights():
     rng = np.random.default_rng(2)
     x = rng.normal(size=(20, 3))
@@ -374,12 +395,17 @@ def test_refined_matching_invariant_to_moving_both_shapes_and_to_the_unit(contou
 
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), spread=st.sampled_from([1.0, 30.0, 700.0, 3000.0, 1e5]))
-def test_posterior_exp_is_numpys_exp(seed, spread):
-    """The E-step's exponential (skipping the entries that underflow) is np.exp, bit for bit."""
-    from modalmorph.correspond.refine import EXP_ZERO, _exp
+def test_posterior_exp_is_numpys_exp_above_the_cutoff(seed, spread):
+    """The E-step's exponential is np.exp, bit for bit, from EXP_CUTOFF up and 0 below it; a row
+    holding its largest term (exp(0) = 1, as after the E-step's shift) sums to the same to
+    rounding."""
+    from modalmorph.correspond.refine import EXP_CUTOFF, _exp
     x = -np.random.default_rng(seed).exponential(spread, size=(40, 50))
-    x[0, :3] = [EXP_ZERO, np.nextafter(EXP_ZERO, 0), -745.1332]
-    assert np.array_equal(_exp(x), np.exp(x))
+    x[0, :3] = [EXP_CUTOFF, np.nextafter(EXP_CUTOFF, -np.inf), -745.1332]
+    x[:, 3] = 0.0
+    g, live = _exp(x), x >= EXP_CUTOFF
+    assert np.array_equal(g[live], np.exp(x[live])) and np.all(g[~live] == 0.0)
+    np.testing.assert_allclose(g.sum(axis=1), np.exp(x).sum(axis=1), rtol=1e-15, atol=0.0)
 
 
 @settings(max_examples=30, deadline=None)

@@ -20,7 +20,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import svd
 from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -91,30 +90,46 @@ def affinity(F1: np.ndarray, F2: np.ndarray) -> np.ndarray:
     return np.maximum(Z, 0.0) / F1.shape[2]
 
 
+def block_diagonal(block_maps: list[np.ndarray], runs: list[slice]) -> np.ndarray:
+    """The block transforms as one (p, p) matrix, each on its run's rows and columns."""
+    Q = np.zeros((runs[-1].stop, runs[-1].stop))
+    for run, q in zip(runs, block_maps):
+        Q[run, run] = q
+    return Q
+
+
 def aligned(F2: np.ndarray, rotation: np.ndarray, block_maps: list[np.ndarray],
             runs: list[slice]) -> np.ndarray:
-    """Target features turned into the source's frame and mixed by each block's transform."""
-    G = np.einsum("ba,nbp->nap", rotation, F2)          # rotation^T applied to each vector
-    out = np.empty_like(G)
-    for run, Q in zip(runs, block_maps):
-        out[:, :, run] = G[:, :, run] @ Q
-    return out
+    """Target features turned into the source's frame and mixed by each block's transform:
+    out_n = rotation^T F2_n Q, Q the :func:`block_diagonal` of the maps, as one product of the
+    flattened features with kron(rotation, Q)."""
+    n, dim, p = F2.shape
+    K = np.kron(rotation, block_diagonal(block_maps, runs))
+    return (F2.reshape(n, dim * p) @ K).reshape(n, dim, p)
 
 
 def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray,
                    runs: list[slice]) -> list[np.ndarray]:
-    """Orthogonal Q per block minimising sum over pairs of ||F1_i - F2r_j Q||^2 (Procrustes)."""
-    # scipy's orthogonal_procrustes(a, b)[0], without its per-call input checks (the same svd).
-    A, B, maps = F2r[j], F1[i], []
-    for run in runs:
-        a = A[:, :, run].reshape(-1, run.stop - run.start)
-        b = B[:, :, run].reshape(-1, run.stop - run.start)
-        m = (b.T @ a).T
-        if m.shape == (1, 1):                 # a single mode: LAPACK's u @ vt is m's sign (+-0 too)
-            maps.append(np.copysign(np.ones((1, 1)), m))
-            continue
-        u, _, vt = svd(m, check_finite=False)
-        maps.append(u @ vt)
+    """Orthogonal Q per block minimising sum over pairs of ||F1_i - F2r_j Q||^2 (Procrustes).
+
+    Each block's cross-product F2r_j^T F1_i is its diagonal block of the one (p, p) product over
+    every mode; blocks of one width share a batched SVD, Q = U V^T (scipy's orthogonal_procrustes,
+    to rounding); a single mode's Q is the sign of its cross-product (LAPACK's +-1 for +-0 too).
+    """
+    p = F1.shape[2]
+    C = F2r[j].reshape(-1, p).T @ F1[i].reshape(-1, p)
+    widths = np.array([run.stop - run.start for run in runs])
+    maps: list[np.ndarray] = [np.empty((0, 0))] * len(runs)
+    for width in np.unique(widths):
+        picked = np.flatnonzero(widths == width)
+        M = np.stack([C[runs[k], runs[k]] for k in picked])
+        if width == 1:
+            Q = np.copysign(np.ones_like(M), M)
+        else:
+            u, _, vt = np.linalg.svd(M)
+            Q = u @ vt
+        for k, q in zip(picked, Q):
+            maps[k] = q
     return maps
 
 
@@ -204,7 +219,7 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
             break
         previous = key
         rotation = fit_similarity(X1[rows], X2[cols]).rotation
-        maps = fit_block_maps(F1, np.einsum("ba,nbp->nap", rotation, F2), rows, cols, runs)
+        maps = fit_block_maps(F1, np.matmul(rotation.T, F2), rows, cols, runs)
     return Z, rows, cols, rotation, iteration, maps
 
 

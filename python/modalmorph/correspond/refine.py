@@ -15,13 +15,13 @@ from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
-from scipy.linalg import solve
+from scipy.linalg.lapack import dposv
 from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from ..fem.modes import Modes
 from ..fem.reduced import farthest_point_sample, interpolate
-from ..geometry import Similarity, fit_similarity, query_workers
+from ..geometry import Similarity, query_workers, rotation_of
 
 #: Weight of the uniform outlier component in the mixture (CPD's w).  0.1 lets a tenth of the
 #: target be unexplained (a missing base, a part cut off by the field of view) without dragging
@@ -108,15 +108,20 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
     return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
 
 
-#: Below this exponent exp is exactly 0 in double precision (it is from -745.14 on): numpy's exp
-#: takes a slow path on underflow, which late in the EM is most of the posterior's entries.
-EXP_ZERO = -750.0
+#: Exponent (relative to its row's largest, which contributes 1) below which a Gaussian is left out
+#: of the posterior: exp(-50) = 2e-22, so even a thousand such terms change a row's sum by less
+#: than half its last bit, and each dropped P_ij is below 1e-21.  numpy's exp takes a slow path
+#: on tiny results (on the bench machine 13,000 exponents late in the EM took 0.6 ms against
+#: 0.05 ms for the few hundred above the cut-off).
+EXP_CUTOFF = -50.0
 
 
 def _exp(x: np.ndarray) -> np.ndarray:
-    """np.exp(x), the same values, computed only where x >= :data:`EXP_ZERO` (0 elsewhere)."""
+    """np.exp(x) where x >= :data:`EXP_CUTOFF`, 0 elsewhere (the same shape)."""
     out = np.zeros_like(x)
-    return np.exp(x, out=out, where=x >= EXP_ZERO)
+    live = x >= EXP_CUTOFF
+    out[live] = np.exp(x[live])
+    return out
 
 
 def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
@@ -133,7 +138,8 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     """
     n1, dim = Y.shape
     if k is None or k >= n1:
-        e = cdist(Z, Y, "sqeuclidean") / sigma2
+        e = cdist(Z, Y, "sqeuclidean")
+        e /= sigma2
         idx = None
         if normals is not None and kappa > 0:
             e -= 2.0 * kappa * (np.abs(normals[1] @ normals[0].T) - 1.0)
@@ -148,16 +154,17 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
     top = np.max(e, axis=1, keepdims=True)
-    g = _exp(e - top)
+    e -= top
+    g = _exp(e)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     # c exp(-top), capped where the outlier alone explains the row (exp would overflow).
     uniform = np.exp(np.minimum(np.log(c) - top, 700.0))
-    P = g / (np.sum(g, axis=1, keepdims=True) + uniform)
-    rows = P.sum(axis=1)
+    g /= np.sum(g, axis=1, keepdims=True) + uniform
+    rows = g.sum(axis=1)
     pzz = float(rows @ np.sum(Z * Z, axis=1))
     if idx is None:
-        return P.sum(axis=0), P.T @ Z, pzz, float(rows.sum())
-    flat, p = idx.ravel(), P.ravel()
+        return g.sum(axis=0), g.T @ Z, pzz, float(rows.sum())
+    flat, p = idx.ravel(), g.ravel()
     P1 = np.bincount(flat, weights=p, minlength=n1)
     kk = idx.shape[1]
     PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], kk), minlength=n1)
@@ -169,10 +176,23 @@ def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray,
                       prior: Optional[tuple[np.ndarray, float]] = None) -> Similarity:
     """s, R, t minimising sum_i P1_i |zhat_i - (s R u_i + t)|^2, zhat_i = PZ_i / P1_i (weighted
     Horn / Umeyama): the similarity part of the M-step for the deformed source U = X + Phi w.
-    ``prior`` = (R0, k): the rotation's von Mises-Fisher prior (see
+
+    Written from the posterior sums, so no small P1_i divides: with N = sum P1, the centroids
+    mu_u = sum P1 u / N and mu_z = sum PZ / N, and the cross-covariance
+    C = sum_i (PZ_i - P1_i mu_z)(u_i - mu_u)^T, R maximises tr(R^T (C + k R0))
+    (:func:`modalmorph.geometry.rotation_of`), s = tr(R^T C) / sum_i P1_i |u_i - mu_u|^2 and
+    t = mu_z - s R mu_u.  ``prior`` = (R0, k): the rotation's von Mises-Fisher prior (see
     :func:`modalmorph.geometry.fit_similarity`; k in the units of sum P1 |u|^2)."""
-    live = P1 > 1e-12 * max(float(P1.max()), 1e-300)
-    return fit_similarity(U[live], PZ[live] / P1[live, None], weights=P1[live], prior=prior)
+    total = float(np.sum(P1))
+    mu_u, mu_z = P1 @ U / total, np.sum(PZ, axis=0) / total
+    a = U - mu_u
+    C = (PZ - P1[:, None] * mu_z).T @ a
+    R = rotation_of(C if prior is None or prior[1] <= 0 else C + prior[1] * np.asarray(prior[0]))
+    denom = float(P1 @ np.sum(a * a, axis=1))
+    scale = float(np.sum(R * C)) / denom if denom > 0 else 1.0
+    if not np.isfinite(scale) or scale <= 0:
+        scale = 1.0
+    return Similarity(rotation=R, scale=scale, translation=mu_z - scale * mu_u @ R.T)
 
 
 def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarity, P1: np.ndarray,
@@ -180,7 +200,8 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
     """Modal amplitudes w given the similarity: the r x r system
     (s^2 Phi^T D Phi + alpha sigma^2 N_P Lambda) w = s^2 Phi^T D q,
     D = diag(P1) per component, q_i = R^T (zhat_i - t) / s - x_i (the virtual target carried back
-    into the source frame).  Symmetric positive definite (Lambda > 0), solved by Cholesky."""
+    into the source frame).  Symmetric positive definite (Lambda > 0), solved by Cholesky (LAPACK's
+    posv, what scipy.linalg.solve(assume_a='pos') calls, without its per-call checks)."""
     n1, dim, r = Phi.shape
     s, R, t = sim.scale, sim.rotation, sim.translation
     # P1_i q_i = R^T (PZ_i - P1_i t) / s - P1_i x_i, without dividing by small P1_i.
@@ -189,7 +210,10 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
     A = F.T @ (np.repeat(P1, dim)[:, None] * F)
     b = F.T @ Pq.ravel()
     lhs = s * s * A + stiffness * sigma2 * n_p * np.diag(lam)
-    return solve(lhs, s * s * b, assume_a="pos")
+    _, w, info = dposv(lhs, s * s * b)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the modal system is not positive definite (posv info {info})")
+    return w
 
 
 def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
@@ -240,7 +264,8 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     sim = start
     w = np.zeros(Phi.shape[2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
-    Y = sim.apply(X + Phi @ w)
+    U = X + Phi @ w                                      # the deformed source, x_i + Phi_i w
+    Y = sim.apply(U)
     iteration = 0
     for iteration in range(1, iterations + 1):
         turned = None if normals is None else (normals[0] @ sim.rotation.T, normals[1])
@@ -250,10 +275,11 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         # The prior log p(R) = spin N_P tr(R^T R0) against the data term's (s / sigma^2) tr(R^T C):
         # in C's units its concentration is spin N_P sigma^2 / s.
         prior = None if spin <= 0 else (start.rotation, spin * n_p * sigma2 / sim.scale)
-        sim = m_step_similarity(X + Phi @ w, P1, PZ, prior)
+        sim = m_step_similarity(U, P1, PZ, prior)
         if w.size:
             w = m_step_modes(X, Phi, lam, sim, P1, PZ, sigma2, n_p, stiffness)
-        Y = sim.apply(X + Phi @ w)
+            U = X + Phi @ w
+        Y = sim.apply(U)
         # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
         residual = pzz - 2.0 * float(np.sum(PZ * Y)) + float(P1 @ np.sum(Y * Y, axis=1))
         new = max(residual / (n_p * dim), SIGMA2_FLOOR)

@@ -90,6 +90,45 @@ def test_gaussian_rigid_modes_are_exact(which, contour_pair, surface_pair):
     np.testing.assert_allclose(phi @ x, rigid_motion, atol=1e-10 * np.abs(rigid_motion).max())
 
 
+@pytest.mark.parametrize("element", ["sclaroff", "axial", "literal"])
+def test_lowest_modes_only_are_the_full_solve_s_lowest(element, surface_pair):
+    """``count`` modes: the lowest of the full solve (eigenvalues, and each non-degenerate mode up
+    to sign, at the nodes and in the Gaussian coefficients); the pipeline's target model holds
+    the rigid modes and the ones the matching compares."""
+    from modalmorph import pipeline
+    from modalmorph.fem.axial import bar_edges, bar_matrices
+    from modalmorph.fem.modes import truss_modes
+    from modalmorph.options import make_options
+    S = surface_pair.target
+    X = frame_of(S.points).apply(S.points)
+    sigma = 3 * mean_spacing(X)
+    if element == "axial":
+        K, M = bar_matrices(X, bar_edges(mm.Shape(X, S.lines, S.polys)), MAT)
+        solve = lambda count: truss_modes(X, K, M, count=count, dense=True)
+    else:
+        solve = lambda count: (gaussian_modes if element == "sclaroff" else literal_gaussian_modes)(
+            X, sigma, MAT, count)
+    full, low = solve(None), solve(30)
+    assert low.count == 30 and full.count > 200
+    np.testing.assert_allclose(low.values, full.values[:30], rtol=1e-9, atol=1e-12 * full.values.max())
+    assert np.array_equal(low.rigid, full.rigid[:30])
+    gaps = np.diff(full.values[:31]) / full.values[30]
+    simple = [k for k in np.flatnonzero(~low.rigid) if gaps[k] > 1e-3 and (k == 0 or gaps[k - 1] > 1e-3)]
+    assert len(simple) > 10
+    for k in simple:
+        a, b = full.vectors[:, :, k].ravel(), low.vectors[:, :, k].ravel()
+        np.testing.assert_allclose(b * np.sign(a @ b), a, atol=1e-7 * np.abs(a).max())
+        if element != "axial":
+            c, d = full.coefficients[:, k], low.coefficients[:, k]
+            np.testing.assert_allclose(d * np.sign(c @ d), c, atol=1e-7 * np.abs(c).max())
+    if element == "literal":
+        return
+    models = pipeline._build(surface_pair.source, S, make_options(element=element), None, {})
+    assert models.modes2.count == 6 + pipeline.wanted_match_modes(3, element)
+    kept = 3 * (models.X1.shape[0] if element == "axial" else models.modes1.info["basis_kept"])
+    assert models.modes1.count == kept                   # the source: every mode
+
+
 @pytest.mark.parametrize("which", ["contour", "sunnybrook"])
 def test_literal_gaussian_element_has_no_rigid_mode(which, contour_pair):
     """Why the engine adds the rigid part: the element as published has no zero-energy mode

@@ -44,7 +44,8 @@ class _Models:
     X1, X2 are the model nodes in normalised coordinates: every vertex, or on the reduced
     Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``sigma`` and
     ``sigma2`` are the Gaussian widths of the source and target models in their own normalised
-    units (None for bars).  ``truss1`` is the source's sparse (K, M) on the bar paths.
+    units (None for bars).  ``modes2`` holds the target's lowest modes only, those the matching
+    compares (see :func:`_build`).  ``truss1`` is the source's sparse (K, M) on the bar paths.
     """
 
     source: Shape
@@ -98,25 +99,27 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
 
 
 def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
-           plan: Plan) -> tuple[Modes, Optional[tuple]]:
+           plan: Plan, count: Optional[int] = None) -> tuple[Modes, Optional[tuple]]:
     """The model's modes, and for bars its sparse (K, M) (the residual vector's eigenvalue and
-    the strain energy are computed from them)."""
+    the strain energy are computed from them).  ``count`` asks for the lowest modes only (all when
+    None); the reduced bar path computes its plan's count."""
     material = opts.material_value
     if opts.element == "sclaroff":
         check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
-        return gaussian_modes(X, sigma, material), None
+        return gaussian_modes(X, sigma, material, count), None
     if plan.modes is None:
         check_dense((X.shape[0],), X.shape[1], "axial")
     edges = bar_edges(Shape(X, shape.lines, shape.polys))
     K, M = bar_matrices(X, edges, material, opts.mass)
-    modes = truss_modes(X, K, M, count=plan.modes)
+    modes = (truss_modes(X, K, M, count=count, dense=True) if plan.modes is None
+             else truss_modes(X, K, M, count=plan.modes))
     modes = replace(modes, info=dict(modes.info, bars=int(len(edges))))
     return modes, (K, M)
 
 
 def check_stiff(modes: Modes, role: str, element: str) -> None:
     """Refuse a model with a mechanism: a first elastic eigenvalue that is zero (below 1e-10 of the
-    largest), i.e. a deformation that costs no strain energy.  The morph's time unit and loaded
+    largest computed), i.e. a deformation that costs no strain energy.  The morph's time unit and loaded
     frequencies are set by that eigenvalue, so it would otherwise divide by zero."""
     values = modes.values
     first = values[modes.elastic[0]] if modes.elastic.size else 0.0
@@ -128,12 +131,16 @@ def check_stiff(modes: Modes, role: str, element: str) -> None:
                               f"eigenvalue is zero (a deformation without strain energy); {fix}")
 
 
-def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
+def wanted_match_modes(dim: int, element: str) -> int:
     """Low-order modes compared by default: enough to tell nodes apart, few enough to be stable
     under resampling and deformation (measured on the synthetic pairs, see the README)."""
+    return 24 if (element == "sclaroff" and dim == 3) else 32
+
+
+def default_match_modes(modes1: Modes, modes2: Modes, dim: int, element: str) -> int:
+    """:func:`wanted_match_modes`, or as many as both models have elastic modes."""
     available = min(modes1.elastic.size, modes2.elastic.size)
-    wanted = 24 if (element == "sclaroff" and dim == 3) else 32
-    return int(max(1, min(available, wanted)))
+    return int(max(1, min(available, wanted_match_modes(dim, element))))
 
 
 def _tick(progress: Progress, fraction: float, message: str) -> None:
@@ -165,7 +172,11 @@ def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict)
     t0 = time.perf_counter()
     modes1, truss1 = _modes(S, X1, opts, sigma, plan)
     _tick(progress, 0.35, "target modes")
-    modes2, _ = _modes(T, X2, opts, sigma2, plan)
+    # Only the matching reads the target's modes, its lowest elastic ones: the rigid ones (3 or 6)
+    # and those are computed (the eigenvectors are most of a dense eigensolve's work).
+    dim = X2.shape[1]
+    match_count = opts.match_modes or wanted_match_modes(dim, opts.element)
+    modes2, _ = _modes(T, X2, opts, sigma2, plan, count=dim * (dim + 1) // 2 + match_count)
     timings["modes"] = time.perf_counter() - t0
     for modes, role in ((modes1, "source"), (modes2, "target")):
         check_stiff(modes, role, opts.element)

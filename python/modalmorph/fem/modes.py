@@ -211,8 +211,10 @@ def rigid_mass(points: np.ndarray, sigma: float, material: Material) -> float:
     return float(material.rho * (np.pi * sigma * sigma) ** (points.shape[1] / 2.0))
 
 
-def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Modes:
-    """Modes of Sclaroff's element with exact rigid-body modes.
+def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
+                   count: int | None = None) -> Modes:
+    """The lowest ``count`` modes (all when None; the rigid ones always, and at least one elastic
+    mode) of Sclaroff's element with exact rigid-body modes.
 
     A nodal displacement is split U = R a + U_e: its rigid part (translation and infinitesimal
     rotation about the nodes' centroid, R = :func:`rigid_basis`) and an elastic part with no rigid
@@ -246,12 +248,15 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
                                               axis=1))
     # Nul^T A Nul is the trailing block of Q^T A Q = Q^T (Q^T A)^T (A symmetric), and Nul Y = Q
     # [0; Y]: a few reflections instead of products with a dense Nul (eigh reads one triangle).
-    values, Y = eigh(_reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:])
+    restricted = _reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:]
+    n_r = R.shape[1]
+    size = restricted.shape[0]
+    wanted = size if count is None else int(min(max(count - n_r, 1), size))
+    values, Y = eigh(restricted, subset_by_index=None if wanted == size else [0, wanted - 1])
     values = zero_rounding(values)
     Z = _reflect(h, tau, np.concatenate([np.zeros((rank, values.size)), Y]), "N")
     coeffs = _per_component(T, Z).reshape(dim * m, -1)
     elastic = _per_component(GT, Z).transpose(1, 0, 2)
-    n_r = R.shape[1]
     Q, tri = np.linalg.qr(R)
     mass = rigid_mass(points, sigma, material)
     rigid_vectors = (Q / np.sqrt(mass)).reshape(m, dim, n_r)
@@ -272,8 +277,10 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Mode
                  rigid_coefficients=rigid_coeffs)
 
 
-def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material) -> Modes:
-    """Modes of Sclaroff's element as published (no rigid part), for comparison only.
+def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material,
+                           count: int | None = None) -> Modes:
+    """The lowest ``count`` modes (all when None) of Sclaroff's element as published (no rigid
+    part), for comparison only.
 
     Same basis reduction as :func:`gaussian_modes` without the rigid modes and the constraint
     on the elastic part; the "rigid" modes are then read from the spectrum (:func:`classify_rigid`).
@@ -284,7 +291,9 @@ def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material)
     (``bench/bench_rigid.py`` compares the two).
     """
     T, A = _basis_reduction(points, sigma, material)
-    values, Y = eigh(A)
+    size = A.shape[0]
+    wanted = size if count is None else int(min(max(count, 1), size))
+    values, Y = eigh(A, subset_by_index=None if wanted == size else [0, wanted - 1])
     coeffs = _per_component(T, Y).reshape(-1, values.size)
     nodal = _per_component(gaussian_matrix(points, sigma) @ T, Y).transpose(1, 0, 2)
     modes = _finish(points, values, nodal,
@@ -381,10 +390,11 @@ def _shift_invert(K, M, count: int) -> tuple[np.ndarray, np.ndarray]:
     return values, vecs / np.sqrt(norms)
 
 
-def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
+def truss_modes(points: np.ndarray, K, M, count: int | None = None, dense: bool = False) -> Modes:
     """The lowest ``count`` modes (all when None) of sparse stiffness K and mass M on ``points``.
 
-    Dense ``eigh`` for small models; for large ones asking for a small share of the modes, sparse
+    Dense ``eigh`` (only the ``count`` lowest eigenvectors) for small models or when ``dense`` is
+    set (the dense path); for large ones asking for a small share of the modes, sparse
     shift-invert Lanczos (``eigsh`` about a small negative shift, so K - shift M is positive
     definite even with the rigid modes) with SuperLU's sparse LU factorisation, ordered by minimum
     degree on the symmetric pattern and pivoting on the diagonal (K - shift M is symmetric positive
@@ -400,7 +410,7 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None) -> Modes:
     n, dim = points.shape
     N = n * dim
     count = N if count is None else int(min(max(count, 1), N))
-    if N <= DENSE_DOF_LIMIT or count > N // 4:
+    if dense or N <= DENSE_DOF_LIMIT or count > N // 4:
         subset = None if count == N else [0, count - 1]
         values, vecs = eigh(K.toarray(), M.toarray(), subset_by_index=subset)
         solver = "dense eigh"

@@ -147,3 +147,32 @@ def test_block_maps_are_scipys_procrustes(seed, widths):
             np.testing.assert_allclose(Q, orthogonal_procrustes(a, b)[0], atol=1e-10)
 
 
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+@pytest.mark.parametrize("pair", ["contour-0", "contour-1", "contour-2", "surface-1"])
+def test_screened_starts_pick_what_every_start_run_to_convergence_picks(element, pair):
+    """best_alternation screens the turned starts (SCREEN_ITERATIONS alternations each, the best
+    resumed): on synthetic pairs turned 30 degrees, where turned starts win with bars, it returns
+    the start and the matches of running every start to convergence and applying the rule."""
+    from modalmorph.correspond import matching
+    from modalmorph.options import make_options
+    from modalmorph.pipeline import _build, default_match_modes
+    kind, seed = pair.split("-")
+    p = (synthetic.contour_pair(seed=int(seed)) if kind == "contour"
+         else synthetic.surface_pair(120, 100, seed=int(seed)))
+    models = _build(p.source, p.target, make_options(element=element), None, {})
+    count = default_match_modes(models.modes1, models.modes2, models.X1.shape[1], element)
+    F1, l1 = matching.features(models.modes1, count)
+    F2, l2 = matching.features(models.modes2, count)
+    runs = matching.blocks(l1, l2)
+    args = (models.X1, models.X2, F1, F2, runs)
+    full = [matching.alternate(*args, start, "global", 4.0, matching.MAX_ITERATIONS)
+            for start in matching.start_rotations(models.X1)]
+    scores = [matching._objective(r[0]) for r in full]
+    turned = 1 + int(np.argmin(scores[1:]))
+    want = turned if scores[turned] < (1.0 - matching.ORIENTATION_MARGIN) * scores[0] else 0
+    got = matching.best_alternation(*args, "global", 4.0)
+    assert got[-1]["start"] == want
+    assert np.array_equal(got[1], full[want][1]) and np.array_equal(got[2], full[want][2])
+    np.testing.assert_array_equal(got[0], full[want][0])

@@ -49,6 +49,12 @@ START_ANGLE = 25.0
 SYMMETRY_RATIO = 1.25
 #: Most alternations of correspondence and alignment.
 MAX_ITERATIONS = 12
+#: Alternations each turned start runs before the turned starts are compared; only the one with
+#: the lowest objective then resumes to convergence.  The ranking after two alternations is the
+#: final one where it matters: on the nine small bench cases, both elements, the same start won
+#: with the same matches as when every start ran to convergence, at 21 instead of 54 assignments
+#: on the 120-node CAP pair and 35 instead of 80 with bars (see ``docs/correspondence.md``).
+SCREEN_ITERATIONS = 2
 
 
 @dataclass(frozen=True)
@@ -199,17 +205,23 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
     return turns
 
 
-def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
+def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None):
     """Alternate correspondences and alignment from a start rotation;
-    (Z, rows, cols, rotation, iterations, block maps)."""
+    (Z, rows, cols, rotation, iterations, block maps).  ``resume``: what an earlier call returned
+    when it stopped at its ``iterations``; the run continues exactly where it stopped (its rotation
+    and maps, its last assignment as the one a repeat ends on), up to ``iterations`` in all."""
     dim = X1.shape[1]
-    # Start: each target node paired with the nearest source node once turned by ``rotation``.
-    _, i0 = cKDTree(X1).query(X2 @ rotation)
-    j0 = np.arange(X2.shape[0])
-    maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs], runs),
-                          i0, j0, runs)
-    previous = None
-    for iteration in range(1, iterations + 1):
+    if resume is None:
+        # Start: each target node paired with the nearest source node once turned by ``rotation``.
+        _, i0 = cKDTree(X1).query(X2 @ rotation)
+        j0 = np.arange(X2.shape[0])
+        maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs],
+                                          runs), i0, j0, runs)
+        previous, done = None, 0
+    else:
+        _, rows, cols, rotation, done, maps = resume
+        previous = (rows.tobytes(), cols.tobytes())
+    for iteration in range(done + 1, iterations + 1):
         Z = affinity(F1, aligned(F2, rotation, maps, runs))
         rows, cols = assign(Z, rule)
         keep = reliable(Z[rows, cols], max_affinity)
@@ -226,17 +238,22 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations):
 def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     """The alternation from the shapes' own orientation, unless the best run from a turned start
     (:func:`start_rotations`) has an objective (mean row minimum of Z) lower by more than
-    :data:`ORIENTATION_MARGIN`.  Returns what :func:`alternate` does, and its info in a dict
+    :data:`ORIENTATION_MARGIN`.  The turned starts run :data:`SCREEN_ITERATIONS` alternations
+    each; the one with the lowest objective then resumes, exactly as if it had not been stopped,
+    up to :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
     ``orientation`` (which start won, both objectives)."""
     starts = start_rotations(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS)
     given_score = _objective(given[0])
     best, best_score, best_start = given, np.inf, 0
     for number, start in enumerate(starts[1:], 1):
-        run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, MAX_ITERATIONS)
+        run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, SCREEN_ITERATIONS)
         score = _objective(run[0])
         if score < best_score:
             best, best_score, best_start = run, score, number
+    if best_start and best[4] == SCREEN_ITERATIONS:     # stopped by the screen, not converged
+        best = alternate(X1, X2, F1, F2, runs, best[3], rule, max_affinity, MAX_ITERATIONS, resume=best)
+        best_score = _objective(best[0])
     if not best_score < (1.0 - ORIENTATION_MARGIN) * given_score:
         best, best_start = given, 0
     orientation = dict(start=best_start, starts=len(starts), given_objective=given_score,

@@ -6,8 +6,8 @@ from scipy.integrate import solve_ivp
 from scipy.spatial.transform import Rotation
 
 from modalmorph.dynamics.rigid import fit_rigid
-from modalmorph.dynamics.superposition import (P3, XI, XI_DOT, amplitude, damping, initial_state,
-                                               march, propagators, ramp_time,
+from modalmorph.dynamics.superposition import (P3, XI, XI_DOT, amplitude, damping, expm_stack,
+                                               initial_state, march, propagators, ramp_time,
                                                rayleigh_coefficients, settle, spectral_radius,
                                                system_matrices)
 from modalmorph.dynamics.target import conditioned_target, robust_weights
@@ -138,6 +138,54 @@ def test_conditioned_target_tames_nearly_dependent_modes():
     d = conditioned_target(phi, U, np.ones(20), lam)
     assert np.abs(raw).max() > 100 and np.abs(d).max() < 2
     assert np.linalg.norm(phi @ d - U) < 0.1 * np.linalg.norm(U)
+
+
+@pytest.mark.parametrize("scale", [0.0, 1e-3, 1.0, 40.0, 3e3])
+def test_expm_stack_equals_scipy_expm(scale):
+    """Every matrix of a stack, small to large norms (0 to 20 squarings), as scipy's expm: random
+    non-normal matrices shifted to decay (every eigenvalue's real part below -0.5 of their unit)."""
+    from scipy.linalg import expm
+    rng = np.random.default_rng(5)
+    M = rng.standard_normal((7, 6, 6))
+    shift = np.max(np.linalg.eigvals(M).real, axis=1) + 0.5
+    A = (M - shift[:, None, None] * np.eye(6)) * scale * np.geomspace(0.1, 10.0, 7)[:, None, None]
+    got = expm_stack(A)
+    for a, g in zip(A, got):
+        want = expm(a)
+        np.testing.assert_allclose(g, want, rtol=0, atol=1e-11 * np.abs(want).max())
+
+
+def _stacked_target(phi, U, weights, lam, alpha=1e-3):
+    """The modal target as the stacked least-squares problem [W^1/2 Phi; P] d = [W^1/2 U; 0]."""
+    sw = np.sqrt(np.repeat(weights, phi.shape[0] // weights.size))
+    A = phi * sw[:, None]
+    penalty = np.sqrt(alpha * np.sum(A * A) / phi.shape[1] * np.maximum(lam, 0.0))
+    stacked = np.vstack([A, np.diag(penalty)])
+    return np.linalg.lstsq(stacked, np.concatenate([U * sw, np.zeros(phi.shape[1])]), rcond=None)[0]
+
+
+def test_conditioned_target_is_the_stacked_least_squares_solution():
+    """The normal equations (Cholesky, one refinement step) give the stacked problem's minimiser:
+    modes of a bar model, uneven weights, three rigid modes without penalty."""
+    rng = np.random.default_rng(3)
+    phi = np.linalg.qr(rng.standard_normal((90, 60)))[0] * np.linspace(1.0, 3.0, 60)
+    lam = np.concatenate([np.zeros(3), np.geomspace(1.0, 3e4, 57)])
+    weights, U = rng.uniform(0.2, 1.0, 30), rng.standard_normal(90)
+    d = conditioned_target(phi, U, weights, lam)
+    np.testing.assert_allclose(d, _stacked_target(phi, U, weights, lam), rtol=1e-12, atol=1e-12 * np.abs(d).max())
+
+
+def test_conditioned_target_of_indistinguishable_modes_is_the_minimum_norm_solution():
+    """Two unpenalised modes equal at every weighted node: the normal equations are singular, and
+    the target is the stacked problem's minimum-norm solution (they share the coefficient)."""
+    rng = np.random.default_rng(4)
+    base = rng.standard_normal((40, 4))
+    phi = np.column_stack([base, base[:, 0]])
+    lam = np.array([0.0, 1.0, 2.0, 3.0, 0.0])
+    U = rng.standard_normal(40)
+    d = conditioned_target(phi, U, np.ones(20), lam)
+    np.testing.assert_allclose(d, _stacked_target(phi, U, np.ones(20), lam), atol=1e-10)
+    assert abs(d[0] - d[4]) < 1e-10
 
 
 def test_robust_weights_reject_the_outlier():

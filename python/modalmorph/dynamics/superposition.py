@@ -24,8 +24,9 @@ with the paper's damping, enough to cross their pixel-traced zigzags (29 crossin
 slice 2 of SC-HF-I-07) and to keep them from settling within 100 time units.
 
 The six-state system z = (xi, xi', p1, p2, p3, 1) is linear and time-invariant, so
-z(t) = exp(A_j t) z(0) exactly (scipy's ``expm``, batched over the coordinates): the state at
-any time is computed, not interpolated, and composing exp(A dt) n times is exp(A n dt).
+z(t) = exp(A_j t) z(0) exactly (:func:`expm_stack`: the matrix exponential of every coordinate's
+A_j t at once): the state at any time is computed, not interpolated, and composing exp(A dt) n
+times is exp(A n dt).
 
 Spectral bound.  The eigenvalues of the (xi, xi') block are mu = -c/2 +- sqrt(c^2/4 - kappa).
 Underdamped (c^2 < 4 kappa) the one-step map's spectral radius is e^(-c dt/2); overdamped it is
@@ -38,7 +39,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 #: Load onset time constant times the slowest loaded angular frequency sqrt(k).
 RAMP_PERIODS = 9.0
@@ -46,6 +46,15 @@ RAMP_PERIODS = 9.0
 RAMP_ATTENUATION = (1.0 + RAMP_PERIODS ** 2) ** -1.5
 #: Initial state (xi, xi', p1, p2, p3, 1) index of each component.
 XI, XI_DOT, P1, P2, P3, ONE = range(6)
+#: Coefficients b_0 .. b_13 of the degree-13 Pade approximant of exp and the largest 1-norm
+#: (5.37) it is used at (Higham 2005, "The scaling and squaring method for the matrix exponential
+#: revisited": backward error below the double-precision unit roundoff there).
+PADE13 = (64764752532480000.0, 32382376266240000.0, 7771770303897600.0, 1187353796428800.0,
+          129060195264000.0, 10559470521600.0, 670442572800.0, 33522128640.0, 1323241920.0,
+          40840800.0, 960960.0, 16380.0, 182.0, 1.0)
+THETA13 = 5.371920351148152
+#: Time steps of the stop test advanced and bounded together (:func:`settle`).
+SETTLE_BLOCK = 32
 
 
 def rayleigh_coefficients(lam: np.ndarray, k: float, zeta: tuple[float, float]) -> tuple[float, float]:
@@ -97,8 +106,61 @@ def system_matrices(kappa: np.ndarray, c: np.ndarray, tau: float) -> np.ndarray:
 
 
 def propagators(kappa: np.ndarray, c: np.ndarray, tau: float, t: float) -> np.ndarray:
-    """Exact maps exp(A_j t), (r, 6, 6), of every coordinate over a time t."""
-    return expm(system_matrices(kappa, c, tau) * float(t))
+    """Exact maps exp(A_j t), (r, 6, 6), of every coordinate over a time t (units of 1/omega_1).
+
+    The xi' row and column are balanced by omega_j = sqrt(kappa_j) before the exponential and
+    restored after (exp(D^-1 A D) = D^-1 exp(A) D for D = diag(1, omega_j, 1, 1, 1, 1)): the
+    1-norm of A_j t is then that of its loaded frequency, not of its stiffness, which spares the
+    Pade approximant of :func:`expm_stack` some 7 squarings on the stiffest modes and keeps it as
+    accurate as scipy's ``expm`` (1e-13 of the map's largest entry at kappa = 3e4, t = 50, against
+    6e-11 unbalanced).
+    """
+    omega = np.sqrt(kappa)[:, None]
+    A = system_matrices(kappa, c, tau) * float(t)
+    A[:, XI_DOT, :] /= omega
+    A[:, :, XI_DOT] *= omega
+    P = expm_stack(A)
+    P[:, XI_DOT, :] *= omega
+    P[:, :, XI_DOT] /= omega
+    return P
+
+
+def expm_stack(A: np.ndarray) -> np.ndarray:
+    """Matrix exponentials of a stack of square matrices A (r, m, m), dimensionless.
+
+    Scaling and squaring with the degree-13 Pade approximant, every matrix at once: A_j is divided
+    by 2^s_j, the smallest power of 2 bringing its 1-norm to :data:`THETA13`, and the approximant
+    squared s_j times.  scipy's ``expm`` treats a stack one matrix at a time (a Python loop): 17 to
+    26 ms per call on the 268 coordinates of the CAP 120-node endocardium, against 2 to 4 ms here
+    (loaded machine, one thread).
+
+    Parameters
+    ----------
+    A : (r, m, m) float array
+        The matrices.
+
+    Returns
+    -------
+    (r, m, m) float array
+        exp(A_j) of every matrix.
+    """
+    A = np.asarray(A, dtype=np.float64)
+    norm = np.max(np.sum(np.abs(A), axis=-2), axis=-1)
+    with np.errstate(divide="ignore"):
+        s = np.maximum(0, np.ceil(np.log2(norm / THETA13))).astype(np.int64)
+    X = A * (2.0 ** -s)[:, None, None]
+    b = PADE13
+    eye = np.eye(A.shape[-1])
+    X2 = X @ X
+    X4 = X2 @ X2
+    X6 = X4 @ X2
+    U = X @ (X6 @ (b[13] * X6 + b[11] * X4 + b[9] * X2) + b[7] * X6 + b[5] * X4 + b[3] * X2 + b[1] * eye)
+    V = X6 @ (b[12] * X6 + b[10] * X4 + b[8] * X2) + b[6] * X6 + b[4] * X4 + b[2] * X2 + b[0] * eye
+    E = np.linalg.solve(V - U, V + U)
+    for k in range(int(s.max(initial=0))):
+        more = s > k
+        E[more] = E[more] @ E[more]
+    return E
 
 
 def spectral_radius(kappa: np.ndarray, c: np.ndarray, tau: float, dt: float) -> np.ndarray:
@@ -188,11 +250,16 @@ def settle(kappa: np.ndarray, c: np.ndarray, tau: float, z0: np.ndarray, reach: 
     if limit <= 0:
         return Settling(time=dt * steps, converged=False, bound=float("nan"))
     P = propagators(kappa, c, tau, dt)
-    z = z0
-    for i in range(steps + 1):
-        bound = float(amplitude(z, kappa) @ reach)
-        if bound <= limit and (check is None or check(z)):
-            return Settling(time=dt * i, converged=True, bound=bound)
-        if i < steps:
-            z = np.einsum("rij,rj->ri", P, z)
-    return Settling(time=dt * steps, converged=False, bound=bound)
+    start, z = 0, z0
+    while True:
+        # The states of the next SETTLE_BLOCK steps at once (their bounds in one product); the
+        # block's first state is the previous block's last, already tested.
+        count = min(SETTLE_BLOCK, steps - start)
+        Z = march(P, z, count)
+        bounds = amplitude(Z, kappa) @ reach
+        for i in np.flatnonzero(bounds <= limit):
+            if (i > 0 or start == 0) and (check is None or check(Z[i])):
+                return Settling(time=dt * (start + i), converged=True, bound=float(bounds[i]))
+        start, z = start + count, Z[-1]
+        if start >= steps:
+            return Settling(time=dt * steps, converged=False, bound=float(bounds[-1]))

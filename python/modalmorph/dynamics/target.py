@@ -12,8 +12,16 @@ is instead the least-squares fit with a penalty on its elastic energy,
     d = argmin  sum_v w_v |(Phi d)_v - U_v|^2  +  alpha s  sum_j lambda_j d_j^2,
 
 (lambda_j in units of omega_1^2, s = trace(Phi^T W Phi) / r so that alpha is dimensionless and
-independent of the node count and of rho), solved as one stacked least-squares problem (no
-normal equations, no inverse).  The penalty removes the directions the nodes cannot tell apart
+independent of the node count and of rho).  Its minimiser solves the normal equations of the
+stacked least-squares problem [W^1/2 Phi; P] d = [W^1/2 U; 0] (P = diag(sqrt(alpha s lambda_j))),
+
+    (Phi^T W Phi + alpha s Lambda) d = Phi^T W U,
+
+solved by Cholesky and one step of iterative refinement on the stacked residual
+(:func:`conditioned_target`).  The penalty keeps the stacked matrix well conditioned (condition
+number 2 to 110 on the bench cases, so 1e4 at most for the normal equations: the solution agrees
+with the stacked QR's to 1e-14), and the normal equations are 4 to 5 times faster than the stacked
+QR with column pivoting.  The penalty removes the directions the nodes cannot tell apart
 (they have large lambda: rough fields) and keeps the smooth part; what it leaves, U - Phi d, is
 carried exactly by the residual Ritz vector, so alpha changes the path, not the end.
 :data:`REGULARISATION` = 1e-3 leaves a mode of lambda = omega_1^2 with its least-squares weight
@@ -22,13 +30,17 @@ to 0.1 % and halves the weight of modes 1000 times stiffer.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import lstsq
+from scipy.linalg import cho_factor, cho_solve, lstsq
+from scipy.linalg.lapack import dpocon
 
 #: alpha of the elastic-energy penalty (dimensionless, see the module docstring).
 REGULARISATION = 1e-3
 #: Goals whose residual from the fitted deformation exceeds this many times the median residual
 #: get half their weight (Cauchy weights, :func:`robust_weights`).
 ROBUST_SCALE = 4.0
+#: Smallest reciprocal condition number (LAPACK's 1-norm estimate) of the normal equations solved
+#: by Cholesky; below it the stacked problem is solved by QR with column pivoting.
+NORMAL_RCOND = 1e-8
 #: Floor of the residual scale, normalised length (0.1 % of the source's RMS radius), so a
 #: near-perfect fit does not turn rounding into outliers.
 RESIDUAL_FLOOR = 1e-3
@@ -58,13 +70,25 @@ def conditioned_target(phi: np.ndarray, goal: np.ndarray, weights: np.ndarray, l
     dim = phi.shape[0] // weights.size
     sw = np.sqrt(np.repeat(np.asarray(weights, dtype=np.float64), dim))
     A = phi * sw[:, None]
+    b = goal * sw
     s = float(np.sum(A * A)) / r
-    penalty = np.sqrt(alpha * s * np.maximum(lam, 0.0))
-    stacked = np.vstack([A, np.diag(penalty)])
-    rhs = np.concatenate([goal * sw, np.zeros(r)])
-    # QR with column pivoting (LAPACK gelsy): 3 to 6 times faster than the SVD-based default
-    # here, and as safe for the rank-deficient case (a zero penalty row with dependent columns).
-    return lstsq(stacked, rhs, lapack_driver="gelsy")[0]
+    penalty2 = alpha * s * np.maximum(lam, 0.0)
+    normal = A.T @ A
+    normal[np.diag_indices(r)] += penalty2
+    try:
+        factor = cho_factor(normal, check_finite=False)
+        rcond = dpocon(factor[0], float(np.max(np.sum(np.abs(normal), axis=0))))[0]
+    except np.linalg.LinAlgError:
+        rcond = 0.0
+    if rcond >= NORMAL_RCOND:
+        d = cho_solve(factor, A.T @ b, check_finite=False)
+        # One step of iterative refinement: the residual of the stacked problem, projected.
+        return d + cho_solve(factor, A.T @ (b - A @ d) - penalty2 * d, check_finite=False)
+    # Columns the weighted nodes cannot tell apart and no penalty separates (rigid modes on too
+    # few weighted nodes): the stacked problem by QR with column pivoting (LAPACK gelsy), which
+    # gives the minimum-norm solution of the rank-deficient problem.
+    stacked = np.vstack([A, np.diag(np.sqrt(penalty2))])
+    return lstsq(stacked, np.concatenate([b, np.zeros(r)]), lapack_driver="gelsy")[0]
 
 
 def robust_weights(residual: np.ndarray, scale: float = ROBUST_SCALE,

@@ -174,6 +174,29 @@ def test_bad_query_shape():
         closest_points(np.eye(3) + 1, np.zeros((4, 2)))
 
 
+@pytest.mark.parametrize("offset", [0.0, 1e4])
+def test_small_cell_distances_on_flat_and_sliver_cells_far_from_the_origin(offset):
+    """Queries on and beside a folded strip of slivers and zero-area triangles, and a planar
+    sheet, far from the origin: the plane bound (its slab allows for a normal that rounding
+    tilts) and the product's rounding allowance leave the locator's distances exact."""
+    from modalmorph.cells import small_cell_distances
+    rng = np.random.default_rng(7)
+    x = np.linspace(0.0, 1.0, 12)
+    strip = np.column_stack([np.repeat(x, 2), np.tile([0.0, 1e-9], 12), np.zeros(24)])
+    strip[::4, 2] = 1e-12                                      # a few slivers, the rest flat
+    sheet = np.column_stack([rng.uniform(0, 1, (30, 2)), np.zeros(30)])
+    for pts, tris in ((strip, np.array([[i, i + 1, i + 2] for i in range(22)])),
+                      (sheet, np.array([[i, i + 1, i + 2] for i in range(28)]))):
+        pts = pts + offset
+        frames = pts[None] + np.array([0.0, 1e-3])[:, None, None]
+        query = pts[rng.integers(0, len(pts), 40)] + rng.normal(scale=[1e-3, 1e-3, 1e-10], size=(40, 3))
+        query = np.vstack([query, pts + np.array([0.0, 0.0, 0.2])])
+        got = small_cell_distances(frames, tris, "triangles", query)
+        for f in range(2):
+            want = CellLocator.on_cells(frames[f], tris, "triangles").query(query).distance
+            assert np.array_equal(got[f], want)
+
+
 @settings(max_examples=40, deadline=None)
 @given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), shapes=st.integers(1, 5),
        spread=st.floats(0.0, 1.5), block=st.sampled_from([7, 1_000_000]))

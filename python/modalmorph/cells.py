@@ -26,7 +26,6 @@ from typing import NamedTuple, Optional, Union
 
 import numpy as np
 from scipy.spatial import cKDTree
-from scipy.spatial.distance import cdist
 
 from .errors import ModalMorphError
 from .geometry import query_workers
@@ -41,7 +40,12 @@ BLOCK = 16384
 #: Most cells of a shape measured by :func:`small_cell_distances` (bounds on every query-cell
 #: pair) instead of a :class:`CellLocator`, and the pairs bounded at once.
 SMALL_CELLS = 1024
-PAIR_BLOCK = 1_000_000
+PAIR_BLOCK = 131072
+#: Slack of the squared centroid distances of :func:`small_cell_distances`, relative to the
+#: largest squared distance of a centroid or query from their common origin (the matrix product's
+#: rounding is a few 1e-16 of it), and of its plane bound, relative to that distance.
+PAIR_MARGIN = 1e-12
+PLANE_SLACK = 1e-9
 
 
 class Closest(NamedTuple):
@@ -273,38 +277,95 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
         Distances, same unit: those :meth:`CellLocator.query` returns (the same arithmetic on the
         same nearest cell).
 
-    A cell whose centroid is at distance d from a query is at least d - r from it (r its largest
-    vertex distance from its centroid), and the nearest cell at most the smallest d (a centroid
-    lies on its cell): only the pairs that bound leaves open are evaluated.
+    Every point of a cell is within r of its centroid m (r its largest vertex distance from m),
+    and within w of the plane (2D: the line) through m normal to the cell's unit normal n (w its
+    largest vertex distance from that plane, rounding's share on a flat cell).  So a query q is
+    at least d - r from the cell (d = |q - m|), and at least
+    sqrt(max(h - w, 0)^2 + max(rho - r, 0)^2), h and rho the parts of q - m along n and across
+    it.  The cell of the nearest centroid is evaluated first; its distance u bounds the nearest
+    cell's, so only the cells whose bounds are at most u can be nearer, and only those are
+    evaluated exactly.  The squared centroid distances of every pair come from one matrix product
+    (|q|^2 + |m|^2 - 2 q.m about a common origin); the first bound's test allows for their
+    rounding (:data:`PAIR_MARGIN`), the second is taken on the exact differences, so the tests
+    can only let a few more pairs through.
     """
     points = np.asarray(points, dtype=np.float64)
     query = np.asarray(query, dtype=np.float64)
     count, dim = points.shape[0], points.shape[2]
     corners = points[:, cells]                                         # (F, c, k, dim)
     centroids = corners.mean(axis=2)
-    radius = np.sqrt(np.max(np.sum((corners - centroids[:, :, None]) ** 2, axis=3), axis=2))
-    # Slack for the rounding of the bounds: it only lets a few more pairs through.
-    slack = 1e-9 * radius.max(axis=1)[:, None]
+    spokes = corners - centroids[:, :, None]
+    radius = np.sqrt(np.max(np.sum(spokes ** 2, axis=3), axis=2)).ravel()
+    # Every cell of every shape (F c of them, shape-major), coordinates first: its first vertex
+    # and its sides; then its unit normal (0 where it has none) and its vertices' largest distance
+    # from its plane.
+    flat = np.transpose(corners, (3, 2, 0, 1)).reshape(dim, corners.shape[2], -1)
+    a, ab = flat[:, 0], flat[:, 1] - flat[:, 0]
+    ac = None if kind == "segments" else flat[:, 2] - flat[:, 0]
+    gram = (_dot(ab, ab),) if ac is None else (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+    normal = _unit_normals(ab, ac)                                     # (F c, dim)
+    slab = np.max(np.abs(np.einsum("fckd,fcd->fck", spokes, normal.reshape(count, -1, dim))),
+                  axis=2).ravel()
+
+    def distance(q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        sides = None if ac is None else ac[:, cell]
+        return _gap_length(_closest_on(q, a[:, cell], ab[:, cell], sides, tuple(g[cell] for g in gram)) - q)
+
+    origin = centroids.reshape(-1, dim).mean(axis=0)
+    m = (centroids - origin).reshape(-1, dim)
+    qc = query - origin
+    m2, q2 = np.sum(m * m, axis=1), np.sum(qc * qc, axis=1)
+    columns = np.vstack([-2.0 * m.T, m2, np.ones(len(m))])             # (dim + 2, F c)
+    lifted = np.column_stack([qc, np.ones(len(qc)), q2])               # (p, dim + 2)
+    extent2 = float(m2.max()) + float(q2.max())
+    # (r + s)^2 >= r^2 + PAIR_MARGIN extent^2: the first test's allowance for the product's rounding.
+    reach = (radius + np.sqrt(PAIR_MARGIN * extent2)).reshape(count, -1)
+    slack = PLANE_SLACK * np.sqrt(extent2)
+    cell_count = len(cells)
+    shift = np.arange(count) * cell_count                              # each shape's first cell
     out = np.empty((count, len(query)))
-    rows = max(1, PAIR_BLOCK // (count * len(cells)))
+    rows = max(1, PAIR_BLOCK // (count * cell_count))
     for start in range(0, len(query), rows):
         q = query[start:start + rows]
-        d = cdist(q, centroids.reshape(-1, dim)).reshape(len(q), count, -1).transpose(1, 0, 2)
-        upper = d.min(axis=2)                                          # (F, b)
-        fi, qi, ci = np.nonzero(d - radius[:, None, :] <= (upper * (1.0 + 1e-9) + slack)[..., None])
-        at = np.transpose(corners[fi, ci], (2, 1, 0))                  # (dim, k, pairs)
-        a, ab = at[:, 0], at[:, 1] - at[:, 0]
-        if kind == "segments":
-            ac, gram = None, (_dot(ab, ab),)
-        else:
-            ac = at[:, 2] - at[:, 0]
-            gram = (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
-        dist = _gap_length(_closest_on(q[qi], a, ab, ac, gram) - q[qi])
-        # Pairs come (shape, query)-major: each run of one (shape, query) is reduced to its minimum.
-        key = fi * len(q) + qi
-        first = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
-        out[fi[first], start + qi[first]] = np.minimum.reduceat(dist, first)
+        d2 = (lifted[start:start + rows] @ columns).reshape(len(q), count, cell_count)
+        nearest = np.argmin(d2, axis=2) + shift                        # (b, F) flat cells
+        best = distance(np.repeat(q, count, axis=0), nearest.ravel()).reshape(len(q), count)
+        bound = best[:, :, None] + reach
+        bound *= bound
+        # (flatnonzero: numpy's nonzero of a 3-d mask is ten times slower than of a flat one.)
+        qi, cell = np.divmod(np.flatnonzero(d2 <= bound), count * cell_count)
+        fi = cell // cell_count
+        gap = q[qi] - (m[cell] + origin)
+        h = np.einsum("ij,ij->i", gap, normal[cell])
+        across = _gap_length(gap - h[:, None] * normal[cell])
+        lower = np.maximum(np.abs(h) - slab[cell], 0.0) ** 2 + np.maximum(across - radius[cell], 0.0) ** 2
+        limit = best[qi, fi] + slack
+        keep = (lower <= limit * limit) & (cell != nearest[qi, fi])
+        qi, fi, cell = qi[keep], fi[keep], cell[keep]
+        if len(qi):
+            # Pairs come (query, shape)-major: each run of one (query, shape) is reduced to its
+            # minimum.
+            dist = distance(q[qi], cell)
+            key = qi * count + fi
+            runs = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
+            at = (qi[runs], fi[runs])
+            best[at] = np.minimum(best[at], np.minimum.reduceat(dist, runs))
+        out[:, start:start + rows] = best.T
     return out
+
+
+def _unit_normals(ab: np.ndarray, ac: Optional[np.ndarray]) -> np.ndarray:
+    """Unit normals (m, dim) of m cells from their sides (coordinates first, (dim, m)): of a
+    triangle's plane (``ac`` given), of a 2D segment's line; 0 for a 3D segment and for a cell
+    without area or length (any unit vector serves: the bound it enters holds for every one)."""
+    if ac is not None:
+        n = np.cross(ab.T, ac.T)
+    elif len(ab) == 2:
+        n = np.column_stack([-ab[1], ab[0]])
+    else:
+        return np.zeros(ab.T.shape)
+    size = np.sqrt(np.einsum("ij,ij->i", n, n))
+    return np.divide(n, size[:, None], out=np.zeros_like(n), where=size[:, None] > 0)
 
 
 def cells_of(shape: Shape) -> tuple[np.ndarray, str]:

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, lstsq
+from scipy.linalg.blas import dsyrk
 from scipy.linalg.lapack import dpocon
 
 #: alpha of the elastic-energy penalty (dimensionless, see the module docstring).
@@ -71,13 +72,17 @@ def conditioned_target(phi: np.ndarray, goal: np.ndarray, weights: np.ndarray, l
     sw = np.sqrt(np.repeat(np.asarray(weights, dtype=np.float64), dim))
     A = phi * sw[:, None]
     b = goal * sw
-    s = float(np.sum(A * A)) / r
+    # The upper triangle of A^T A (BLAS syrk: half a general product's work; A.T is Fortran-ordered,
+    # so nothing is copied), s = its trace / r.
+    normal = dsyrk(1.0, A.T)
+    s = float(np.trace(normal)) / r
     penalty2 = alpha * s * np.maximum(lam, 0.0)
-    normal = A.T @ A
     normal[np.diag_indices(r)] += penalty2
+    size = np.abs(normal)
+    norm1 = float(np.max(size.sum(axis=0) + size.sum(axis=1) - np.diag(size)))
     try:
         factor = cho_factor(normal, check_finite=False)
-        rcond = dpocon(factor[0], float(np.max(np.sum(np.abs(normal), axis=0))))[0]
+        rcond = dpocon(factor[0], norm1)[0]
     except np.linalg.LinAlgError:
         rcond = 0.0
     if rcond >= NORMAL_RCOND:

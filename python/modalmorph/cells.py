@@ -308,6 +308,7 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
                   axis=2).ravel()
 
     def distance(q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Distances (m,) of q (m, dim) to the flat cells ``cell`` (m,): the locator's arithmetic."""
         sides = None if ac is None else ac[:, cell]
         return _gap_length(_closest_on(q, a[:, cell], ab[:, cell], sides, tuple(g[cell] for g in gram)) - q)
 
@@ -323,19 +324,25 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
     slack = PLANE_SLACK * np.sqrt(extent2)
     cell_count = len(cells)
     shift = np.arange(count) * cell_count                              # each shape's first cell
-    out = np.empty((count, len(query)))
     rows = max(1, PAIR_BLOCK // (count * cell_count))
-    for start in range(0, len(query), rows):
-        q = query[start:start + rows]
-        d2 = (lifted[start:start + rows] @ columns).reshape(len(q), count, cell_count)
-        nearest = np.argmin(d2, axis=2) + shift                        # (b, F) flat cells
-        best = distance(np.repeat(q, count, axis=0), nearest.ravel()).reshape(len(q), count)
-        bound = best[:, :, None] + reach
-        bound *= bound
-        # (flatnonzero: numpy's nonzero of a 3-d mask is ten times slower than of a flat one.)
-        qi, cell = np.divmod(np.flatnonzero(d2 <= bound), count * cell_count)
+    blocks = [slice(start, start + rows) for start in range(0, len(query), rows)]
+
+    def squared(b: slice) -> np.ndarray:
+        """Squared centroid distances (b, F, c) of the block's queries, every shape's cells."""
+        return (lifted[b] @ columns).reshape(-1, count, cell_count)
+
+    # Two passes over the blocks (the product is cheaper than keeping it): the nearest centroids,
+    # whose cells are then evaluated at once; the pairs the centroid bound leaves open, evaluated
+    # a few blocks at a time (up to PAIR_BLOCK pairs).  (flatnonzero: numpy's nonzero of a 3-d
+    # mask is ten times slower than of a flat one.)
+    nearest = np.concatenate([np.argmin(squared(b), axis=2) for b in blocks]) + shift   # (p, F)
+    best = distance(np.repeat(query, count, axis=0), nearest.ravel()).reshape(len(query), count)
+
+    def evaluate(qi: np.ndarray, cell: np.ndarray) -> None:
+        """The pairs (query, flat cell) the plane bound leaves open, exactly: every (query,
+        shape)'s ``best`` lowered in place."""
         fi = cell // cell_count
-        gap = q[qi] - (m[cell] + origin)
+        gap = query[qi] - (m[cell] + origin)
         h = np.einsum("ij,ij->i", gap, normal[cell])
         across = _gap_length(gap - h[:, None] * normal[cell])
         lower = np.maximum(np.abs(h) - slab[cell], 0.0) ** 2 + np.maximum(across - radius[cell], 0.0) ** 2
@@ -345,13 +352,23 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
         if len(qi):
             # Pairs come (query, shape)-major: each run of one (query, shape) is reduced to its
             # minimum.
-            dist = distance(q[qi], cell)
+            dist = distance(query[qi], cell)
             key = qi * count + fi
             runs = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
             at = (qi[runs], fi[runs])
             best[at] = np.minimum(best[at], np.minimum.reduceat(dist, runs))
-        out[:, start:start + rows] = best.T
-    return out
+
+    pending, size = [], 0
+    for k, b in enumerate(blocks):
+        bound = best[b, :, None] + reach
+        bound *= bound
+        qi, cell = np.divmod(np.flatnonzero(squared(b) <= bound), count * cell_count)
+        pending.append((qi + b.start, cell))
+        size += len(qi)
+        if size >= PAIR_BLOCK or k == len(blocks) - 1:
+            evaluate(np.concatenate([q for q, _ in pending]), np.concatenate([c for _, c in pending]))
+            pending, size = [], 0
+    return best.T
 
 
 def _unit_normals(ab: np.ndarray, ac: Optional[np.ndarray]) -> np.ndarray:

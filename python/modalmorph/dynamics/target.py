@@ -29,6 +29,8 @@ to 0.1 % and halves the weight of modes 1000 times stiffer.
 """
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve, lstsq
 from scipy.linalg.blas import dsyrk
@@ -67,11 +69,24 @@ def conditioned_target(phi: np.ndarray, goal: np.ndarray, weights: np.ndarray, l
     (r,) array
         d minimising the weighted misfit plus alpha s d^T Lambda d (module docstring).
     """
+    return target_solver(phi, weights, lam, alpha)(goal)
+
+
+def target_solver(phi: np.ndarray, weights: np.ndarray, lam: np.ndarray,
+                  alpha: float = REGULARISATION) -> Callable[[np.ndarray], np.ndarray]:
+    """The modal target of one set of modes, weights and eigenvalues (as for
+    :func:`conditioned_target`) as a function of the goal: the normal matrix is formed and
+    factored once, each goal costs two triangular solves and the refinement step.
+
+    Returns
+    -------
+    callable
+        ``solve(goal)``: the modal target d (r,) of a goal (n dim,), normalised length.
+    """
     r = phi.shape[1]
     dim = phi.shape[0] // weights.size
     sw = np.sqrt(np.repeat(np.asarray(weights, dtype=np.float64), dim))
     A = phi * sw[:, None]
-    b = goal * sw
     # The upper triangle of A^T A (BLAS syrk: half a general product's work; A.T is Fortran-ordered,
     # so nothing is copied), s = its trace / r.
     normal = dsyrk(1.0, A.T)
@@ -86,14 +101,20 @@ def conditioned_target(phi: np.ndarray, goal: np.ndarray, weights: np.ndarray, l
     except np.linalg.LinAlgError:
         rcond = 0.0
     if rcond >= NORMAL_RCOND:
-        d = cho_solve(factor, A.T @ b, check_finite=False)
-        # One step of iterative refinement: the residual of the stacked problem, projected.
-        return d + cho_solve(factor, A.T @ (b - A @ d) - penalty2 * d, check_finite=False)
+        def solve(goal: np.ndarray) -> np.ndarray:
+            b = goal * sw
+            d = cho_solve(factor, A.T @ b, check_finite=False)
+            # One step of iterative refinement: the residual of the stacked problem, projected.
+            return d + cho_solve(factor, A.T @ (b - A @ d) - penalty2 * d, check_finite=False)
+        return solve
     # Columns the weighted nodes cannot tell apart and no penalty separates (rigid modes on too
     # few weighted nodes): the stacked problem by QR with column pivoting (LAPACK gelsy), which
     # gives the minimum-norm solution of the rank-deficient problem.
     stacked = np.vstack([A, np.diag(np.sqrt(penalty2))])
-    return lstsq(stacked, np.concatenate([b, np.zeros(r)]), lapack_driver="gelsy")[0]
+
+    def solve_stacked(goal: np.ndarray) -> np.ndarray:
+        return lstsq(stacked, np.concatenate([goal * sw, np.zeros(r)]), lapack_driver="gelsy")[0]
+    return solve_stacked
 
 
 def robust_weights(residual: np.ndarray, scale: float = ROBUST_SCALE,

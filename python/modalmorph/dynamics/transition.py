@@ -5,7 +5,8 @@
    with an elastic-energy penalty, d; goals the fitted deformation cannot follow (residual far
    above the median) are down-weighted and moved to the closest point of the target; the goals
    are made fold-free on the target (``untangle``: contour order in 2D, triangle orientation in
-   3D) and the fit repeated.
+   3D) and the fit repeated (where that changed a goal or a weight; one factored normal matrix
+   serves both fits while the weights at the nodes stay the same).
 3. Residual Ritz vector: e = U - (Phi d) at every vertex (the part the retained modes miss,
    whether model node or not), carried exactly as one more generalised coordinate, so the last
    frame reaches every goal.  Its eigenvalue is its Rayleigh quotient where the model's K and M
@@ -32,7 +33,7 @@ import numpy as np
 from .rigid import RigidPart, fit_rigid
 from .superposition import (XI, XI_DOT, Settling, damping, initial_state, march, propagators,
                             ramp_time, settle)
-from .target import conditioned_target, robust_weights
+from .target import robust_weights, target_solver
 
 #: Robust weight below which a goal is replaced by the closest target point to where the fitted
 #: deformation takes its vertex.
@@ -112,11 +113,14 @@ class Transition:
     info: dict
 
 
-def _fit(body: Body, goals: np.ndarray, weights: np.ndarray):
+def _fit(body: Body, goals: np.ndarray, weights: np.ndarray,
+         target: Callable[[np.ndarray], np.ndarray]):
+    """Rigid part, co-rotated deformation goal U, modal target d (by ``target``, the
+    :func:`.target.target_solver` of these weights at the nodes) and the field it gives."""
     n = body.nodes
     rigid = fit_rigid(body.vertices[n], goals[n], weights[n])
     U = rigid.corotate(goals) - body.vertices
-    d = conditioned_target(body.phi, U[n].ravel(), weights[n], body.lam)
+    d = target(U[n].ravel())
     return rigid, U, d, body.field(d)
 
 
@@ -159,8 +163,9 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
     V = body.vertices
     known = np.all(np.isfinite(goals), axis=1)
     w0 = np.where(known, confidence, 0.0)
-    filled = np.where(known[:, None], goals, V)
-    rigid, U, d, fit = _fit(body, filled, w0)
+    filled = start = np.where(known[:, None], goals, V)
+    target = target_solver(body.phi, w0[body.nodes], body.lam)
+    rigid, U, d, fit = _fit(body, filled, w0, target)
     miss = np.linalg.norm(U - fit, axis=1)
     trust = np.zeros(V.shape[0])
     trust[known] = w0[known] * robust_weights(miss[known])
@@ -172,8 +177,13 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
         filled[moved] = closest(ends)
     if untangle is not None:
         filled = untangle(filled, np.where(moved, trust, w0))
-    if np.any(moved) or untangle is not None:
-        rigid, U, d, fit = _fit(body, filled, np.where(moved, 1.0, w0))
+    weights = np.where(moved, 1.0, w0)
+    # The final fit; the same goals and weights would give the same fit, the same weights at the
+    # nodes the same solver.
+    if not (np.array_equal(filled, start) and np.array_equal(weights, w0)):
+        if not np.array_equal(weights[body.nodes], w0[body.nodes]):
+            target = target_solver(body.phi, weights[body.nodes], body.lam)
+        rigid, U, d, fit = _fit(body, filled, weights, target)
     e = U - fit
 
     lam_e = float(body.residual_lambda(e)) if np.any(e) else float(body.lam.max())

@@ -312,8 +312,9 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
         sides = None if ac is None else ac[:, cell]
         return _gap_length(_closest_on(q, a[:, cell], ab[:, cell], sides, tuple(g[cell] for g in gram)) - q)
 
-    origin = centroids.reshape(-1, dim).mean(axis=0)
-    m = (centroids - origin).reshape(-1, dim)
+    flat_centroids = centroids.reshape(-1, dim)                        # (F c, dim), shape-major
+    origin = flat_centroids.mean(axis=0)
+    m = flat_centroids - origin
     qc = query - origin
     m2, q2 = np.sum(m * m, axis=1), np.sum(qc * qc, axis=1)
     columns = np.vstack([-2.0 * m.T, m2, np.ones(len(m))])             # (dim + 2, F c)
@@ -342,7 +343,7 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
         """The pairs (query, flat cell) the plane bound leaves open, exactly: every (query,
         shape)'s ``best`` lowered in place."""
         fi = cell // cell_count
-        gap = query[qi] - (m[cell] + origin)
+        gap = query[qi] - flat_centroids[cell]
         h = np.einsum("ij,ij->i", gap, normal[cell])
         across = _gap_length(gap - h[:, None] * normal[cell])
         lower = np.maximum(np.abs(h) - slab[cell], 0.0) ** 2 + np.maximum(across - radius[cell], 0.0) ** 2

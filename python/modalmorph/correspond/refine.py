@@ -137,34 +137,40 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     N_P = sum_ij P_ij.
     """
     n1, dim = Y.shape
-    if k is None or k >= n1:
+    dense = k is None or k >= n1
+    # e_ij = -|z_j - y_i|^2 / (2 sigma^2) + kappa |ny_i . nz_j|: the log of each Gaussian times its
+    # Watson factor, but for the factor's constant exp(-kappa), which goes onto the outlier term.
+    if dense:
         e = cdist(Z, Y, "sqeuclidean")
-        e /= sigma2
-        idx = None
-        if normals is not None and kappa > 0:
-            e -= 2.0 * kappa * (np.abs(normals[1] @ normals[0].T) - 1.0)
+        e *= -0.5 / sigma2
     else:
         d, idx = cKDTree(Y).query(Z, k=int(k), workers=query_workers(len(Z)))
         idx = idx.reshape(Z.shape[0], -1)
-        e = (d * d).reshape(idx.shape) / sigma2
-        if normals is not None and kappa > 0:
-            cos = np.abs(np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
-            e -= 2.0 * kappa * (cos - 1.0)
-    e *= -0.5
+        e = (d * d).reshape(idx.shape) * (-0.5 / sigma2)
+    watson = normals is not None and kappa > 0
+    if watson:
+        cos = (normals[1] @ normals[0].T if dense
+               else np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
+        np.abs(cos, out=cos)
+        cos *= kappa
+        e += cos
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
-    top = np.max(e, axis=1, keepdims=True)
-    e -= top
+    top = np.max(e, axis=1)
+    e -= top[:, None]
     g = _exp(e)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
-    # c exp(-top), capped where the outlier alone explains the row (exp would overflow).
-    uniform = np.exp(np.minimum(np.log(c) - top, 700.0))
-    g /= np.sum(g, axis=1, keepdims=True) + uniform
-    rows = g.sum(axis=1)
+    # c exp(kappa - top), capped where the outlier alone explains the row (exp would overflow).
+    uniform = np.exp(np.minimum(np.log(c) + (kappa if watson else 0.0) - top, 700.0))
+    # P_ij = g_ij r_j with r_j = 1 / (sum_i g_ij + uniform_j); the sums over j take r as weights.
+    total = np.sum(g, axis=1)
+    r = 1.0 / (total + uniform)
+    rows = total * r
     pzz = float(rows @ np.sum(Z * Z, axis=1))
-    if idx is None:
-        return g.sum(axis=0), g.T @ Z, pzz, float(rows.sum())
-    flat, p = idx.ravel(), g.ravel()
+    if dense:
+        sums = g.T @ np.column_stack([r, Z * r[:, None]])
+        return sums[:, 0], np.ascontiguousarray(sums[:, 1:]), pzz, float(rows.sum())
+    flat, p = idx.ravel(), (g * r[:, None]).ravel()
     P1 = np.bincount(flat, weights=p, minlength=n1)
     kk = idx.shape[1]
     PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], kk), minlength=n1)

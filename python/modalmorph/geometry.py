@@ -82,10 +82,17 @@ def rotation_of(B: np.ndarray) -> np.ndarray:
         angle = np.arctan2(B[1, 0] - B[0, 1], B[0, 0] + B[1, 1])
         c, s = np.cos(angle), np.sin(angle)
         return np.array([[c, -s], [s, c]])
+    return proper_rotations(B[None])[0]
+
+
+def proper_rotations(B: np.ndarray) -> np.ndarray:
+    """:func:`rotation_of` of a stack of 3D cross-covariances B (F, 3, 3), all at once: each
+    U diag(1, 1, det(U V^T)) V^T from its SVD (a singular B's det 0 counts as +1)."""
     U, _, Vt = np.linalg.svd(B)
-    D = np.ones(3)
-    D[2] = np.sign(np.linalg.det(U @ Vt)) or 1.0
-    return (U * D) @ Vt
+    d = np.sign(np.linalg.det(U @ Vt))
+    D = np.ones(B.shape[:-2] + (3,))
+    D[..., 2] = np.where(d == 0, 1.0, d)
+    return (U * D[..., None, :]) @ Vt
 
 
 def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,

@@ -256,7 +256,16 @@ def _same_shape(a: Shape, b: Shape) -> bool:
 
 
 def _same_cells(a: tuple, b: tuple) -> bool:
-    return len(a) == len(b) and all(np.array_equal(x, y) for x, y in zip(a, b))
+    """Whether two cell lists are equal, compared as their sizes and their indices end to end
+    (one comparison, not one per cell)."""
+    if a is b:
+        return True
+    if len(a) != len(b):
+        return False
+    if not a:
+        return True
+    sizes_a, sizes_b = (np.fromiter((len(c) for c in cells), np.int64, len(cells)) for cells in (a, b))
+    return bool(np.array_equal(sizes_a, sizes_b) and np.array_equal(np.concatenate(a), np.concatenate(b)))
 
 
 class Morpher:

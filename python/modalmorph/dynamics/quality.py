@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..cells import SMALL_CELLS, CellLocator, cells_of, small_cell_distances
 from ..errors import ModalMorphWarning
-from ..geometry import bbox_diagonal, kabsch, triangle_normals
+from ..geometry import bbox_diagonal, proper_rotations, triangle_normals
 from ..shape import Shape
 
 #: Vertices queried per direction on the intermediate frames of large shapes (an evenly strided
@@ -195,7 +195,8 @@ def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: n
     n0 = triangle_normals(source, triangles)
     ok = np.sum(n0 * n0, axis=1) > 0                     # degenerate in the source: no orientation
     centred = source - source.mean(axis=0)
-    turns = np.stack([kabsch(centred, f - f.mean(axis=0)) for f in frames])
+    turns = proper_rotations(np.einsum("fnb,na->fba", frames - frames.mean(axis=1, keepdims=True),
+                                       centred))
     turned = np.einsum("fab,tb->fta", turns, n0[ok])
     facing = np.sum(triangle_normals(frames, triangles)[:, ok] * turned, axis=2)
     return np.count_nonzero(facing <= 0, axis=1).astype(np.int64)

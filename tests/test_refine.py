@@ -135,24 +135,44 @@ def test_real_slices_keep_their_scanner_orientation(element):
         assert (m.info["refine"]["start"] == "modal matches") == (element == "sclaroff")
 
 
+def test_segment_points_lie_on_the_segments_with_their_normals():
+    """Three points inside each segment of a square, at its quarter marks, each with the
+    segment's unit normal (perpendicular to it)."""
+    from modalmorph.correspond.normals import SEGMENT_POINTS, segment_points
+    P = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    segments = np.array([[0, 1], [1, 2], [2, 3], [3, 0]])
+    points, normals = segment_points(P, segments)
+    assert SEGMENT_POINTS == 3 and points.shape == normals.shape == (12, 2)
+    on_first = points[np.isclose(points[:, 1], 0.0)]
+    np.testing.assert_allclose(np.sort(on_first[:, 0]), [0.5, 1.0, 1.5])
+    assert np.all(np.isclose(np.abs(normals[np.isclose(points[:, 1], 0.0)][:, 1]), 1.0))
+    edge = P[segments[:, 1]] - P[segments[:, 0]]
+    np.testing.assert_allclose(np.einsum("ij,ij->i", normals, np.tile(edge, (3, 1))), 0.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0)
+
+
 def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     """register_vertices runs the free-mode path and the similarity-first path from the start and
-    returns the one with the smaller final sigma^2 (each path recorded here)."""
+    continues the one with the smaller final sigma^2 against the whole contour (its vertices and
+    the points between them), from that path's sigma^2 (each run recorded here)."""
+    from modalmorph.correspond.normals import SEGMENT_POINTS
     pair = synthetic.contour_pair(seed=0)
     runs = []
     original = refine.register
 
-    def recording(X, Z, Phi, *args, **kwargs):
-        reg = original(X, Z, Phi, *args, **kwargs)
-        runs.append((Phi.shape[2], kwargs.get("neighbours", "fine"), reg.sigma2))
+    def recording(X, Z, Phi, lam, start, sigma2, *args, **kwargs):
+        reg = original(X, Z, Phi, lam, start, sigma2, *args, **kwargs)
+        runs.append((Phi.shape[2], kwargs.get("neighbours", "fine"), sigma2, reg.sigma2, len(Z)))
         return reg
 
     monkeypatch.setattr(refine, "register", recording)
     m = mm.match(pair.source, pair.target)
     coarse = [r for r in runs if r[1] is None]
-    assert [r[0] > 0 for r in coarse] == [True, False, True]
-    chosen = min(coarse[0][2], coarse[2][2])
-    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(chosen) * frame_of(pair.target.points).scale)
+    assert [r[0] > 0 for r in coarse] == [True, False, True, True]
+    n2 = pair.target.n
+    assert [r[4] for r in coarse] == [n2, n2, n2, n2 * (1 + SEGMENT_POINTS)]
+    assert coarse[3][2] == min(coarse[0][3], coarse[2][3])
+    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(coarse[3][3]) * frame_of(pair.target.points).scale)
 
 
 def test_posterior_survives_a_tiny_variance():

@@ -49,3 +49,38 @@ def vertex_normals(shape: Shape) -> Optional[np.ndarray]:
     if np.any(np.trace(tensor, axis1=1, axis2=2) <= 0.0):
         return None
     return np.linalg.eigh(tensor)[1][:, :, -1]
+
+
+#: Points put inside each segment of a contour (at the quarter, half and three-quarter marks), so
+#: that with its vertices a contour is sampled 4 times as densely.  See :func:`segment_points`.
+SEGMENT_POINTS = 3
+
+
+def segment_points(points: np.ndarray, segments: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Points of a contour between its vertices, with the unit normals of their segments.
+
+    :data:`SEGMENT_POINTS` evenly spaced points inside every segment.  With the vertices they
+    sample the contour 4 times as densely, so that a registration against them fits the contour,
+    not the places where its vertices happen to lie: against the vertices alone, two different
+    samplings of one contour pull a registration along it until vertices face vertices.
+
+    Parameters
+    ----------
+    points : (n, 2) array
+        Contour vertices, any unit.
+    segments : (c, 2) int array
+        Its segments (vertex index pairs).
+
+    Returns
+    -------
+    (c * SEGMENT_POINTS, 2) array, (c * SEGMENT_POINTS, 2) array
+        The points (the vertices' unit) and their segments' unit normals (zero for a zero-length
+        segment; the sign is arbitrary, as for :func:`vertex_normals`).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    segments = np.asarray(segments, dtype=np.int64).reshape(-1, 2)
+    a, b = points[segments[:, 0]], points[segments[:, 1]]
+    unit, _ = cell_normals(points, segments)
+    f = np.arange(1, SEGMENT_POINTS + 1) / (SEGMENT_POINTS + 1)
+    inside = (a[None] + f[:, None, None] * (b - a)[None]).reshape(-1, 2)
+    return inside, np.tile(unit, (SEGMENT_POINTS, 1))

@@ -52,6 +52,15 @@ NORMAL_CONCENTRATION = 2.0
 #: frame) by 40 and 29 degrees, and the released modes kept the turn; 10 keeps them at 6 and 12
 #: (as the free-mode path) and the turned bench contours at 0.93-0.97; 1 is too weak (26 and 20).
 SPIN_PRIOR = 10.0
+#: Concentration rho of the rotation prior (as :data:`SPIN_PRIOR`, about its own start) of the
+#: run that continues a contour's kept registration against the whole contour
+#: (:func:`register_vertices`).  That run starts at the kept path's small sigma^2, where rho
+#: sigma^2 / s^2 is about 0.5-1 of the data's rotational information: it re-settles the modes and
+#: the slide along the contour, and turns only as far as the data clearly ask.  Measured
+#: (precision of the synthetic contour / Sunnybrook HF slice 7; turn of the real one-frame
+#: Sunnybrook HF slices 1, 2 and 4 with bars, 16, 22 and 7 degrees before): 0 gives 0.83 / 0.95
+#: but turns those slices 25, 33 and 19 degrees; 1,000 gives 0.82 / 0.94 and 16, 22 and 7.
+ONWARD_SPIN = 1000.0
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
@@ -332,6 +341,7 @@ def spread_variance(Y: np.ndarray, Z: np.ndarray) -> float:
 
 def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
                       start: Similarity, normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
+                      between: Optional[tuple[np.ndarray, np.ndarray]] = None,
                       **options) -> Registration:
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
@@ -345,32 +355,56 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
     returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``normals``: unsigned
-    unit normals of V1 and V2 (each (n, dim)) or None; ``options`` are those of :func:`register`.
+    unit normals of V1 and V2 (each (n, dim)) or None.  ``between``: points of a contour target
+    between its vertices and their unsigned normals (:func:`modalmorph.correspond.normals.segment_points`,
+    normalised target frame) or None.  When the whole target is the coarse one, the kept path
+    then continues against the vertices and those points together, so that the source settles
+    on the contour, not on its vertex sample.  ``options`` are those of :func:`register`.
     """
     c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
     X, Z = V1[c1], V2[c2]
     pick = (lambda a, b: None) if normals is None else (lambda a, b: (normals[0][a], normals[1][b]))
     coarse = dict(options, neighbours=None, normals=pick(c1, c2))
-    sigma2 = spread_variance(start.apply(X), Z)
-    # Two EM paths from the start: the modes free from the first step, and the similarity settled
-    # first under the rotation prior (the modes then released from its basin).  Free modes let a
-    # near-circular contour slide round before the rotation has settled (Sunnybrook HF slice 3:
-    # 0.67, staged 0.97); a similarity alone can lock into the wrong spin of a twisted ventricle
-    # (CAP ED -> ES: staged 0.38, free 0.53).  Both are local optima of one model, so the better
-    # fit, the smaller final sigma^2, is kept (on the nine small bench cases it kept the more
-    # precise path every time the two differed).
-    direct = register(X, Z, Phi[c1], lam, start, sigma2, **coarse)
-    pre = register(X, Z, Phi[c1][:, :, :0], lam[:0], start, sigma2, **dict(coarse, spin=SPIN_PRIOR))
-    staged = register(X, Z, Phi[c1], lam, pre.similarity, pre.sigma2, **coarse)
-    reg = direct if direct.sigma2 <= staged.sigma2 else staged
-    reg = replace(reg, iterations=direct.iterations + pre.iterations + staged.iterations)
-    iterations = reg.iterations
+    runs = _two_paths(X, Z, Phi[c1], lam, start, coarse)
+    candidates = [runs[0], runs[2]]
+    if between is not None and normals is not None and V2.shape[0] <= COARSE_POINTS:
+        # Against its vertices alone, a contour registered to another sampling of a contour fits
+        # best with vertices facing vertices: the smaller sigma^2 can come from sliding along it
+        # (synthetic contour: 0.80 where the truth's sigma^2 is 19 % higher).  So the kept path
+        # continues against the contour itself, its vertices and the points between them, with
+        # its rotation held (:data:`ONWARD_SPIN`): the slide is undone, the turn kept.
+        settled = min(candidates, key=lambda r: r.sigma2)
+        dense = dict(coarse, normals=(normals[0][c1], np.vstack([normals[1], between[1]])),
+                     spin=ONWARD_SPIN)
+        candidates = [register(X, np.vstack([Z, between[0]]), Phi[c1], lam, settled.similarity,
+                               settled.sigma2, settled.weights, **dense)]
+        runs += candidates
+    reg = min(candidates, key=lambda r: r.sigma2)
+    iterations = sum(r.iterations for r in runs)
+    reg = replace(reg, iterations=iterations)
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
         f1, f2 = _samples(V1, FIT_POINTS), _samples(V2, FIT_POINTS)
         reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
                        **dict(options, normals=pick(f1, f2)))
         iterations += reg.iterations
     return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights), iterations=iterations)
+
+
+def _two_paths(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
+               options: dict) -> list[Registration]:
+    """The two EM paths from ``start`` (exact posterior): the modes free from the first step, the
+    similarity alone under the rotation prior (:data:`SPIN_PRIOR`), and the modes released from
+    that one's end; returned as [free, similarity only, released]."""
+    # Free modes let a near-circular contour slide round before the rotation has settled
+    # (Sunnybrook HF slice 3: 0.67, staged 0.97); a similarity alone can lock into the wrong spin
+    # of a twisted ventricle (CAP ED -> ES: staged 0.38, free 0.53).  Both are local optima of one
+    # model, so the better fit, the smaller final sigma^2, is kept (on the nine small bench cases
+    # it kept the more precise path every time the two differed).
+    sigma2 = spread_variance(start.apply(X), Z)
+    direct = register(X, Z, Phi, lam, start, sigma2, **options)
+    pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=SPIN_PRIOR))
+    staged = register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)
+    return [direct, pre, staged]
 
 
 def _samples(points: np.ndarray, m: int):

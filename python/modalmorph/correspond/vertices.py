@@ -18,7 +18,7 @@ from ..fem.modes import Modes
 from ..geometry import Similarity, Frame, fit_similarity, frame_of, point_tree
 from ..shape import Shape
 from .foldfree import fold_free_goals
-from .normals import vertex_normals
+from .normals import segment_points, vertex_normals
 from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 
 
@@ -95,7 +95,9 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     else:
         start = Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
     n1, n2 = vertex_normals(source), vertex_normals(target)
-    reg = register_vertices(V1, V2, Phi, lam, start, None if n1 is None or n2 is None else (n1, n2))
+    normals = None if n1 is None or n2 is None else (n1, n2)
+    between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
+    reg = register_vertices(V1, V2, Phi, lam, start, normals, between)
     cells = CellLocator(Shape(V2, target.lines, target.polys))
     close = cells.query(reg.positions)
     confidence = reg.confidence(close.points)

@@ -80,7 +80,9 @@ def test_extreme_coordinates_are_one_clear_error(factor):
 
 @pytest.mark.parametrize("factor", [1e-90, 1e90])
 def test_coordinates_inside_the_supported_range_match_as_in_any_unit(factor):
-    ref = mm.match(CONTOUR.source, CONTOUR.target)
+    # the same input kind at unit scale: point lists (no cells, so no normals and no points
+    # between vertices in the refinement)
+    ref = mm.match(CONTOUR.source.points, CONTOUR.target.points)
     out = _api_outcome(lambda: mm.match(CONTOUR.source.points * factor, CONTOUR.target.points * factor))
     np.testing.assert_array_equal(out.target_index, ref.target_index)
 

@@ -119,9 +119,9 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
 
 #: Exponent (relative to its row's largest, which contributes 1) below which a Gaussian is left out
 #: of the posterior: exp(-50) = 2e-22, so even a thousand such terms change a row's sum by less
-#: than half its last bit, and each dropped P_ij is below 1e-21.  numpy's exp takes a slow path
-#: on tiny results (on the bench machine 13,000 exponents late in the EM took 0.6 ms against
-#: 0.05 ms for the few hundred above the cut-off).
+#: than half its last bit, and each dropped P_ij is below 1e-21.  numpy's exp is slow on tiny
+#: results, most of the terms late in the EM (on the CAP endocardium 120 -> 107 the cut-off takes
+#: 0.55-0.6 of the time of np.exp of every term; bench/bench_matching.py).
 EXP_CUTOFF = -50.0
 
 

@@ -30,6 +30,7 @@ import modalmorph as mm  # noqa: E402
 from modalmorph import synthetic  # noqa: E402
 from bench_core import bare_eigensolve  # noqa: E402
 from test_transitions import dimpled_pair  # noqa: E402
+from cases import shape_pairs  # noqa: E402
 
 STAGES = ("model", "modes", "matching", "dynamics", "metrics")
 
@@ -38,20 +39,9 @@ STAGES = ("model", "modes", "matching", "dynamics", "metrics")
 REAL_CASES = ("sunnybrook-hf-s3-paper", "cap-endo-paper")
 
 
-def real_cases():
-    from cases import CaseUnavailable, case
-    for name in REAL_CASES:
-        try:
-            c = case(name)
-        except (CaseUnavailable, ImportError) as e:
-            print(f"skipped {name}: {e}", file=sys.stderr)
-            continue
-        yield name, c.source, c.target
-
-
 def cases():
     yield "dimpled limacon", *dimpled_pair()
-    yield from real_cases()
+    yield from shape_pairs(REAL_CASES)
     c = synthetic.contour_pair(60, 48, seed=1)
     yield "synthetic contour", c.source, c.target
     c = synthetic.contour_pair(200, 170, seed=1)

@@ -26,6 +26,7 @@ sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "bench"))
 
 from modalmorph import synthetic  # noqa: E402
+from cases import shape_pairs  # noqa: E402
 from modalmorph.correspond import matching, refine  # noqa: E402
 from modalmorph.options import make_options  # noqa: E402
 from modalmorph.pipeline import _build, _match, default_match_modes  # noqa: E402
@@ -33,14 +34,7 @@ from modalmorph.pipeline import _build, _match, default_match_modes  # noqa: E40
 
 def pairs():
     """(name, source, target): the real paper-size cases when their data is here, synthetic pairs."""
-    from cases import CaseUnavailable, case
-    for name in ("sunnybrook-hf-s3-paper", "cap-endo-paper", "cap-endo-ed-es"):
-        try:
-            c = case(name)
-        except (CaseUnavailable, ImportError) as e:
-            print(f"skipped {name}: {e}", file=sys.stderr)
-            continue
-        yield name, c.source, c.target
+    yield from shape_pairs(("sunnybrook-hf-s3-paper", "cap-endo-paper", "cap-endo-ed-es"))
     c = synthetic.contour_pair(60, 48, seed=1)
     yield "synthetic contour 60/48", c.source, c.target
     s = synthetic.surface_pair(120, 100, seed=1)

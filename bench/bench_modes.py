@@ -28,6 +28,7 @@ sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "bench"))
 
 from modalmorph import pipeline, synthetic  # noqa: E402
+from cases import shape_pairs  # noqa: E402
 from modalmorph.fem import modes as fem_modes  # noqa: E402
 from modalmorph.fem.gaussian import basis_mass, basis_stiffness, gaussian_matrix  # noqa: E402
 from modalmorph.fem.rigid import rigid_basis  # noqa: E402
@@ -35,12 +36,7 @@ from modalmorph.options import make_options  # noqa: E402
 
 
 def cases():
-    from cases import CaseUnavailable, case
-    try:
-        c = case("cap-endo-paper")
-        yield "cap-endo-paper", c.source, c.target
-    except (CaseUnavailable, ImportError) as e:
-        print(f"skipped cap-endo-paper: {e}", file=sys.stderr)
+    yield from shape_pairs(("cap-endo-paper",))
     for n1, n2 in ((120, 100), (200, 170)):
         s = synthetic.surface_pair(n1, n2, seed=1)
         yield f"synthetic surface {n1}/{n2}", s.source, s.target

@@ -36,7 +36,7 @@ import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -723,6 +723,18 @@ def case(name: str) -> Case:
         if name == f"conte69-{n // 1000}k":
             return _disk_cached(name, build)
     raise KeyError(f"unknown case {name!r}; known: {', '.join(case_names())}")
+
+
+def shape_pairs(names) -> Iterator[tuple[str, Shape, Shape]]:
+    """(name, source, target) of each named case that can be built here, in order; the others
+    are skipped with a note on stderr (data absent, or no VTK to build them)."""
+    for name in names:
+        try:
+            c = case(name)
+        except (CaseUnavailable, ImportError) as e:
+            print(f"skipped {name}: {e}", file=sys.stderr)
+            continue
+        yield name, c.source, c.target
 
 
 def available_cases(names: list[str] | None = None) -> tuple[list[Case], dict[str, str]]:

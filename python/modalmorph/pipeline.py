@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from functools import cached_property
 from typing import Callable, Optional
 
 import numpy as np
@@ -62,6 +63,12 @@ class _Models:
     nodes1: Optional[np.ndarray] = None
     nodes2: Optional[np.ndarray] = None
     truss1: Optional[tuple] = None
+
+    @cached_property
+    def target_cells(self) -> CellLocator:
+        """A locator of the target's cells (input unit), built once per model: the goals and the
+        frame metrics of every re-solve query it."""
+        return CellLocator(self.target)
 
     def source_nodes(self) -> np.ndarray:
         """Source vertex index of every model node."""
@@ -374,7 +381,7 @@ def _transition(models: _Models, result: Match, mm: ModalMatch, opts: Options, p
 
     # One locator of the target's cells for the goals and the metrics; closest points commute
     # with the normalising frame (a shift and a uniform scale).
-    target_cells = CellLocator(T)
+    target_cells = models.target_cells
 
     def on_target(points: np.ndarray) -> np.ndarray:
         return f1.apply(target_cells.query(f1.undo(points)).points)

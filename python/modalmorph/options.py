@@ -271,8 +271,8 @@ DEFAULTS = Options()
 #: The options each stage reads, by stage (the names of ``Morph.timings``):
 #: :class:`modalmorph.pipeline.Morpher` re-solves only the stages whose options or shapes changed.
 #: "model" builds both models and their modes (``match_modes`` is its option: the target's modes
-#: are needed up to those the matching compares), "matching" the correspondence (modal matching, refinement,
-#: the paper's unmatched-node rule), "dynamics" the transition and its frames.
+#: are needed up to those the matching compares), "matching" the correspondence (modal matching,
+#: refinement, the paper's unmatched-node rule), "dynamics" the transition and its frames.
 STAGE_OPTIONS = {
     "model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
               "scale", "nodes", "match_modes"),

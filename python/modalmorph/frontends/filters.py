@@ -208,7 +208,7 @@ class ModalMatchFilter(_ShapePairFilter):
 
     def __init__(self) -> None:
         super().__init__(n_outputs=2)
-        self._morpher = Morpher()                      # models reused while matching options change
+        self._morpher = Morpher()                      # models reused while only matching options change
 
     def RequestData(self, request, in_info, out_info) -> int:
         """Match the inputs and fill both outputs."""

@@ -220,13 +220,12 @@ def _ordered_parameters(points: np.ndarray, s: np.ndarray, w: np.ndarray, target
     return np.mod(out, period) if target.closed else out
 
 
-def flipped(points: np.ndarray, goals: np.ndarray, triangles: np.ndarray,
-            rotation: np.ndarray) -> np.ndarray:
-    """Whether each goal triangle's normal points against (or is zero beside) its source
-    normal turned by ``rotation`` (3, 3); source triangles of zero area are never flipped."""
-    n0 = triangle_normals(points, triangles) @ rotation.T
-    ok = np.sum(n0 * n0, axis=1) > 0
-    return ok & (np.sum(triangle_normals(goals, triangles) * n0, axis=1) <= 0)
+def flipped(turned: np.ndarray, oriented: np.ndarray, goals: np.ndarray,
+            triangles: np.ndarray) -> np.ndarray:
+    """Whether each goal triangle's normal points against (or is zero beside) its source normal
+    turned into the goals' frame, ``turned`` (t, 3); the source triangles not ``oriented`` (zero
+    area) are never flipped."""
+    return oriented & (np.sum(triangle_normals(goals, triangles) * turned, axis=1) <= 0)
 
 
 def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.ndarray,
@@ -252,7 +251,9 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
     """
     sim = fit_similarity(points, goals)
     R, scale = sim.rotation, sim.scale
-    bad = flipped(points, goals, triangles, R)
+    turned = triangle_normals(points, triangles) @ R.T                # fixed: once, not per step
+    oriented = np.sum(turned * turned, axis=1) > 0
+    bad = flipped(turned, oriented, goals, triangles)
     if not np.any(bad):
         return goals.copy()
     if isinstance(target, Shape):
@@ -274,7 +275,7 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
         region |= grow & (degree > 0)
         rows = np.flatnonzero(region)
         x[rows] = target.query((A[rows] @ x + pull[rows]) / degree[rows, None]).points
-        bad = flipped(points, x, triangles, R)
+        bad = flipped(turned, oriented, x, triangles)
         count = int(np.count_nonzero(bad))
         if count < fewest:
             best, fewest = x.copy(), count

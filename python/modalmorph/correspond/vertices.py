@@ -98,12 +98,12 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
     reg = register_vertices(V1, V2, Phi, lam, start, normals, between)
-    cells = CellLocator(Shape(V2, target.lines, target.polys))
+    normalised = Shape(V2, target.lines, target.polys)
+    cells = CellLocator(normalised)
     close = cells.query(reg.positions)
     confidence = reg.confidence(close.points)
-    positions = frame2.undo(fold_free_goals(Shape(V1, source.lines, source.polys),
-                                            Shape(V2, target.lines, target.polys), close.points,
-                                            confidence, cells))
+    positions = frame2.undo(fold_free_goals(Shape(V1, source.lines, source.polys), normalised,
+                                            close.points, confidence, cells))
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
     target_index[confidence < min_confidence] = -1
     info = dict(method="modal-cpd", iterations=reg.iterations,

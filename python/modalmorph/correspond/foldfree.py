@@ -79,9 +79,11 @@ def fold_free_goals(source: Shape, target: Shape, goals: np.ndarray,
         loops = _polylines(target)
         if loops:
             return ordered_on_contour(source.points, source.lines, goals, target.points, loops, w)
-    if source.dim == 3 and len(source.triangles()) and len(target.triangles()):
-        return unfolded_on_surface(source.points, source.triangles(), goals,
-                                   target if locator is None else locator)
+    if source.dim == 3:
+        triangles = source.triangles()
+        if len(triangles) and len(target.triangles()):
+            return unfolded_on_surface(source.points, triangles, goals,
+                                       target if locator is None else locator)
     return goals
 
 

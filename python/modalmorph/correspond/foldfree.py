@@ -87,14 +87,17 @@ def fold_free_goals(source: Shape, target: Shape, goals: np.ndarray,
     return goals
 
 
+def _vertices_of(line) -> tuple[np.ndarray, bool]:
+    """A polyline's vertex indices (a closed one's repeated first index dropped), and whether it
+    is closed (more than 3 indices, the last repeating the first)."""
+    line = np.asarray(line, dtype=np.int64)
+    closed = bool(line.size > 3 and line[0] == line[-1])
+    return (line[:-1] if closed else line), closed
+
+
 def _polylines(shape: Shape) -> list:
     """Every polyline of a 2D shape as (vertex indices, closed); closed ones without the repeat."""
-    out = []
-    for line in shape.lines:
-        line = np.asarray(line, dtype=np.int64)
-        if line.size >= 2:
-            closed = line.size > 3 and line[0] == line[-1]
-            out.append((line[:-1] if closed else line, closed))
+    out = [_vertices_of(line) for line in shape.lines if len(line) >= 2]
     for poly in shape.polys:
         poly = np.asarray(poly, dtype=np.int64)
         if poly.size >= 3:
@@ -176,9 +179,7 @@ def ordered_on_contour(points: np.ndarray, lines: Sequence, goals: np.ndarray,
     polylines = [_Polyline(target_points[idx], closed) for idx, closed in target_lines]
     polylines = [p for p in polylines if p.total > 0]
     for line in lines:
-        line = np.asarray(line, dtype=np.int64)
-        closed = line.size > 3 and line[0] == line[-1]
-        verts = line[:-1] if closed else line
+        verts, closed = _vertices_of(line)
         if verts.size < 3 or not polylines:
             continue
         w = np.maximum(weights[verts], 1e-6)

@@ -104,8 +104,8 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
     its posterior masses); None weighs every pair equally.  ``prior`` = (R0, k), k >= 0: the
     rotation maximises tr(R^T (C + k R0)) instead of tr(R^T C), C the weighted cross-covariance
     of the centred pairs (a matrix von Mises-Fisher prior of concentration k about R0, in the
-    units of C); centroids and scale are those of the pairs alone.  3D uses :func:`kabsch`; 2D
-    the closed-form angle.
+    units of C); centroids and scale are those of the pairs alone.  The rotation is
+    :func:`rotation_of` (2D the closed-form angle, 3D Kabsch).
     """
     if len(x) < 2:
         raise ModalMorphError("a similarity transform needs at least 2 matched pairs")
@@ -122,21 +122,9 @@ def fit_similarity(x: np.ndarray, y: np.ndarray, with_scale: bool = True,
         wa = w[:, None]
     a, b = x - cx, y - cy
     aw = a if wa is None else wa * a
-    # The prior enters as d extra pairs (e_k -> R0 e_k) of weight k: sum_k k (R e_k).(R0 e_k) =
-    # k tr(R^T R0).
-    pa, pb, pw = a, b, weights
-    if prior is not None and prior[1] > 0:
-        d = x.shape[1]
-        pw = np.concatenate([np.ones(len(a)) if weights is None else np.asarray(weights, float),
-                             np.full(d, float(prior[1]))])
-        pa, pb = np.vstack([a, np.eye(d)]), np.vstack([b, np.asarray(prior[0]).T])
-    if x.shape[1] == 2:
-        paw = pa if pw is None else pw[:, None] * pa
-        angle = np.arctan2(np.sum(paw[:, 0] * pb[:, 1] - paw[:, 1] * pb[:, 0]), np.sum(paw * pb))
-        c, s = np.cos(angle), np.sin(angle)
-        R = np.array([[c, -s], [s, c]])
-    else:
-        R = kabsch(pa, pb, pw)
+    # R maximises tr(R^T (C + k R0)), C = sum_k w_k b_k a_k^T the cross-covariance of the pairs.
+    C = b.T @ aw
+    R = rotation_of(C if prior is None or prior[1] <= 0 else C + float(prior[1]) * np.asarray(prior[0]))
     ra = aw @ R.T
     denom = float(np.sum(aw * a))
     scale = float(np.sum(ra * b) / denom) if with_scale and denom > 0 else 1.0

@@ -215,8 +215,7 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
         _, i0 = cKDTree(X1).query(X2 @ rotation)
         j0 = np.arange(X2.shape[0])
-        maps = fit_block_maps(F1, aligned(F2, rotation, [np.eye(r.stop - r.start) for r in runs],
-                                          runs), i0, j0, runs)
+        maps = fit_block_maps(F1, np.matmul(rotation.T, F2), i0, j0, runs)
         previous, done = None, 0
     else:
         _, rows, cols, rotation, done, maps = resume

@@ -382,7 +382,7 @@ def _unit_normals(ab: np.ndarray, ac: Optional[np.ndarray]) -> np.ndarray:
         n = np.column_stack([-ab[1], ab[0]])
     else:
         return np.zeros(ab.T.shape)
-    size = np.sqrt(np.einsum("ij,ij->i", n, n))
+    size = _gap_length(n)
     return np.divide(n, size[:, None], out=np.zeros_like(n), where=size[:, None] > 0)
 
 

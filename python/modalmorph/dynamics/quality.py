@@ -310,14 +310,14 @@ def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: st
         d1 = small_cell_distances(target.points[None], target.cells, target.kind, mine)[0]
     else:
         d1 = target.query(mine).distance
-    queries = np.concatenate([target_points[i] for i in theirs])
-    level = np.repeat(np.arange(count), [len(i) for i in theirs])
     if _small(cells, kind) and all(len(i) == len(theirs[0]) for i in theirs):
         # Every frame measured at the same target vertices (not sampled, or all sampled).
         d2 = small_cell_distances(frames, cells, kind, target_points[theirs[0]]).ravel()
     elif count == 1:
-        d2 = CellLocator.on_cells(frames[0], cells, kind).query(queries).distance
+        d2 = CellLocator.on_cells(frames[0], cells, kind).query(target_points[theirs[0]]).distance
     else:
+        queries = np.concatenate([target_points[i] for i in theirs])
+        level = np.repeat(np.arange(count), [len(i) for i in theirs])
         extent = _extent(frames, target_points)
         stacked = _lift(frames.reshape(-1, frames.shape[2]), np.repeat(np.arange(count), n), extent)
         offsets = (np.arange(count) * n)[:, None, None]

@@ -119,15 +119,8 @@ class CellLocator:
         groups.sort(key=len, reverse=True)
         self._groups = [(m, cKDTree(centroids[m]), float(radius[m].max())) for m in groups]
         self._radius = radius
-        # Per cell, coordinates first: its first vertex a, its sides from a, their Gram entries.
-        corners_t = np.transpose(corners, (2, 1, 0))                   # (dim, 2|3, c)
-        self._a = np.ascontiguousarray(corners_t[:, 0])
-        self._ab = np.ascontiguousarray(corners_t[:, 1] - corners_t[:, 0])
-        if self.kind == "segments":
-            self._gram = (_dot(self._ab, self._ab),)
-        else:
-            self._ac = np.ascontiguousarray(corners_t[:, 2] - corners_t[:, 0])
-            self._gram = (_dot(self._ab, self._ab), _dot(self._ab, self._ac), _dot(self._ac, self._ac))
+        self._sides = _cell_sides(np.transpose(corners, (2, 1, 0)), self.kind)
+        self._a, self._ab, self._ac, self._gram = self._sides
 
     def query(self, query: np.ndarray) -> Closest:
         """Closest points on the cells of every query point.
@@ -215,8 +208,7 @@ class CellLocator:
 
     def _closest(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Closest points (m, dim) of q (m, dim) on the cells ``cell`` (m,)."""
-        ac = None if self.kind == "segments" else self._ac[:, cell]
-        return _closest_on(q, self._a[:, cell], self._ab[:, cell], ac, tuple(g[cell] for g in self._gram))
+        return _cell_closest(q, self._sides, cell)
 
     def _distance(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Distances (m,) of q (m, dim) to the cells ``cell`` (m,)."""
@@ -238,6 +230,26 @@ class CellLocator:
             return np.column_stack([1.0 - t, t])
         v, w = _triangle_parameters(points.T - a, ab, self._ac[:, cell], *(g[cell] for g in self._gram))
         return np.column_stack([1.0 - v - w, v, w])
+
+
+def _cell_sides(corners_t: np.ndarray, kind: str) -> tuple:
+    """Per cell, coordinates first, from its corners (dim, 2|3, c): its first vertex a (dim, c),
+    its sides ab and ac from a (ac None for segments) and their Gram entries, (ab.ab,) or
+    (ab.ab, ab.ac, ac.ac), as :func:`_closest_on` takes them."""
+    a = np.ascontiguousarray(corners_t[:, 0])
+    ab = np.ascontiguousarray(corners_t[:, 1] - corners_t[:, 0])
+    if kind == "segments":
+        return a, ab, None, (_dot(ab, ab),)
+    ac = np.ascontiguousarray(corners_t[:, 2] - corners_t[:, 0])
+    return a, ab, ac, (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+
+
+def _cell_closest(q: np.ndarray, sides: tuple, cell: np.ndarray) -> np.ndarray:
+    """Closest points (m, dim) of q (m, dim) on the cells ``cell`` (m,) of ``sides``
+    (:func:`_cell_sides`)."""
+    a, ab, ac, gram = sides
+    return _closest_on(q, a[:, cell], ab[:, cell], None if ac is None else ac[:, cell],
+                       tuple(g[cell] for g in gram))
 
 
 def _closest_on(q: np.ndarray, a: np.ndarray, ab: np.ndarray, ac: Optional[np.ndarray],
@@ -296,21 +308,18 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
     centroids = corners.mean(axis=2)
     spokes = corners - centroids[:, :, None]
     radius = np.sqrt(np.max(np.sum(spokes ** 2, axis=3), axis=2)).ravel()
-    # Every cell of every shape (F c of them, shape-major), coordinates first: its first vertex
-    # and its sides; then its unit normal (0 where it has none) and its vertices' largest distance
-    # from its plane.
-    flat = np.transpose(corners, (3, 2, 0, 1)).reshape(dim, corners.shape[2], -1)
-    a, ab = flat[:, 0], flat[:, 1] - flat[:, 0]
-    ac = None if kind == "segments" else flat[:, 2] - flat[:, 0]
-    gram = (_dot(ab, ab),) if ac is None else (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
+    # Every cell of every shape (F c of them, shape-major), coordinates first: its first vertex,
+    # its sides and their Gram entries (:func:`_cell_sides`, as the locator's); then its unit
+    # normal (0 where it has none) and its vertices' largest distance from its plane.
+    sides = _cell_sides(np.transpose(corners, (3, 2, 0, 1)).reshape(dim, corners.shape[2], -1), kind)
+    _, ab, ac, _ = sides
     normal = _unit_normals(ab, ac)                                     # (F c, dim)
     slab = np.max(np.abs(np.einsum("fckd,fcd->fck", spokes, normal.reshape(count, -1, dim))),
                   axis=2).ravel()
 
     def distance(q: np.ndarray, cell: np.ndarray) -> np.ndarray:
         """Distances (m,) of q (m, dim) to the flat cells ``cell`` (m,): the locator's arithmetic."""
-        sides = None if ac is None else ac[:, cell]
-        return _gap_length(_closest_on(q, a[:, cell], ab[:, cell], sides, tuple(g[cell] for g in gram)) - q)
+        return _gap_length(_cell_closest(q, sides, cell) - q)
 
     flat_centroids = centroids.reshape(-1, dim)                        # (F c, dim), shape-major
     origin = flat_centroids.mean(axis=0)

@@ -431,13 +431,14 @@ def test_posterior_exp_is_numpys_exp_above_the_cutoff(seed, spread):
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), weighted=st.booleans())
 def test_kabsch_equals_scipy_align_vectors(seed, weighted):
-    """geometry.kabsch against Rotation.align_vectors on random weighted 3D point pairs."""
-    from modalmorph.geometry import kabsch
+    """geometry.rotation_of of the weighted cross-covariance (Kabsch) against
+    Rotation.align_vectors on random weighted 3D point pairs."""
+    from modalmorph.geometry import rotation_of
     rng = np.random.default_rng(seed)
     a = rng.normal(size=(20, 3))
     b = a @ Rotation.random(random_state=seed).as_matrix().T + 0.1 * rng.normal(size=(20, 3))
     w = rng.uniform(0.1, 2.0, size=20) if weighted else None
-    R = kabsch(a, b, w)
+    R = rotation_of((b if w is None else w[:, None] * b).T @ a)
     np.testing.assert_allclose(R, Rotation.align_vectors(b, a, weights=w)[0].as_matrix(), atol=1e-9)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) > 0

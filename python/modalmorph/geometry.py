@@ -63,21 +63,14 @@ def triangle_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.cross(points[..., triangles[:, 1], :] - a, points[..., triangles[:, 2], :] - a)
 
 
-def kabsch(a: np.ndarray, b: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
-    """The proper rotation R (3, 3) minimising sum_k w_k |b_k - R a_k|^2 (Kabsch): from the SVD
-    of B = sum_k w_k b_k a_k^T, R = U diag(1, 1, det(U V^T)) V^T (:func:`rotation_of`).
+def rotation_of(B: np.ndarray) -> np.ndarray:
+    """The proper rotation R maximising tr(R^T B) for a cross-covariance B (dim, dim) =
+    sum_k w_k b_k a_k^T, i.e. minimising sum_k w_k |b_k - R a_k|^2: in 2D the turn by
+    atan2(B10 - B01, B00 + B11), in 3D U diag(1, 1, det(U V^T)) V^T from the SVD of B (Kabsch).
 
     What :meth:`scipy.spatial.transform.Rotation.align_vectors` computes (to rounding), written
     out because the EM refinement fits a rotation in every iteration and align_vectors' input
-    handling costs 0.2-0.35 ms a call against 0.02 ms for one 3 x 3 SVD.
-    """
-    return rotation_of((b if weights is None else np.asarray(weights, dtype=np.float64)[:, None] * b).T @ a)
-
-
-def rotation_of(B: np.ndarray) -> np.ndarray:
-    """The proper rotation R maximising tr(R^T B) for a cross-covariance B (dim, dim) =
-    sum_k w_k b_k a_k^T: in 2D the turn by atan2(B10 - B01, B00 + B11), in 3D
-    U diag(1, 1, det(U V^T)) V^T from the SVD of B (Kabsch)."""
+    handling costs 0.2-0.35 ms a call against 0.02 ms for one 3 x 3 SVD."""
     if B.shape[0] == 2:
         angle = np.arctan2(B[1, 0] - B[0, 1], B[0, 0] + B[1, 1])
         c, s = np.cos(angle), np.sin(angle)

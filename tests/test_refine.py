@@ -442,3 +442,25 @@ def test_kabsch_equals_scipy_align_vectors(seed, weighted):
     np.testing.assert_allclose(R, Rotation.align_vectors(b, a, weights=w)[0].as_matrix(), atol=1e-9)
     np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
     assert np.linalg.det(R) > 0
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), kind=st.sampled_from(["plain", "reflected", "singular"]))
+def test_rotation_of_is_the_stacked_kabsch_of_proper_rotations(seed, kind):
+    """geometry.rotation_of in 3D (LAPACK's gesdd called directly, the sign from det(U) det(V^T))
+    is proper_rotations of the one-matrix stack, bit for bit: on cross-covariances of either
+    handedness and on singular ones, whose best proper rotation needs the last axis turned."""
+    from modalmorph.geometry import proper_rotations, rotation_of
+    rng = np.random.default_rng(seed)
+    B = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-4, 4)
+    if kind == "reflected":
+        B[:, 0] = -B[:, 0] if np.linalg.det(B) > 0 else B[:, 0]
+    elif kind == "singular":
+        B[2] = B[0] - 2.0 * B[1]
+    R = rotation_of(B)
+    assert np.array_equal(R, proper_rotations(B[None])[0])
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) > 0
+    if kind == "reflected":
+        U, _, Vt = np.linalg.svd(B)
+        assert not np.allclose(R, U @ Vt)          # the reflection U V^T is not what it returns

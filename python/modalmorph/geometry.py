@@ -1,9 +1,11 @@
 """Small geometric helpers: normalisation, spacing, similarity transforms, distances."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesdd
 from scipy.spatial import cKDTree
 
 from .errors import ModalMorphError
@@ -69,13 +71,28 @@ def rotation_of(B: np.ndarray) -> np.ndarray:
     atan2(B10 - B01, B00 + B11), in 3D U diag(1, 1, det(U V^T)) V^T from the SVD of B (Kabsch).
 
     What :meth:`scipy.spatial.transform.Rotation.align_vectors` computes (to rounding), written
-    out because the EM refinement fits a rotation in every iteration and align_vectors' input
-    handling costs 0.2-0.35 ms a call against 0.02 ms for one 3 x 3 SVD."""
+    out because the EM refinement fits a rotation in every iteration: align_vectors' input
+    handling costs 0.2-0.35 ms a call and :func:`proper_rotations` of one matrix (numpy's stacked
+    SVD and determinant) 0.035 ms, against 0.007 ms for LAPACK's gesdd called directly (the routine
+    numpy's SVD calls; the same U and V^T bit for bit) with the sign of det(U) det(V^T) from the
+    entries."""
     if B.shape[0] == 2:
-        angle = np.arctan2(B[1, 0] - B[0, 1], B[0, 0] + B[1, 1])
-        c, s = np.cos(angle), np.sin(angle)
+        (b00, b01), (b10, b11) = B.tolist()
+        angle = math.atan2(b10 - b01, b00 + b11)
+        c, s = math.cos(angle), math.sin(angle)
         return np.array([[c, -s], [s, c]])
-    return proper_rotations(B[None])[0]
+    U, _, Vt, info = dgesdd(B)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"the SVD of the cross-covariance did not converge (gesdd info {info})")
+    if _det3(U) * _det3(Vt) < 0:
+        U[:, 2] = -U[:, 2]
+    return U @ Vt
+
+
+def _det3(M: np.ndarray) -> float:
+    """Determinant of a 3 x 3 matrix by its first row's cofactors (of an orthogonal one: +-1)."""
+    (a, b, c), (d, e, f), (g, h, i) = M.tolist()
+    return a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
 
 
 def proper_rotations(B: np.ndarray) -> np.ndarray:

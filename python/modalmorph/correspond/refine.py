@@ -112,6 +112,11 @@ class Registration:
         return g / (g + self.outlier_constant)
 
 
+def squared_lengths(points: np.ndarray) -> np.ndarray:
+    """|p|^2 of each row of ``points`` (m, dim), in squared units (np.sum(points**2, axis=1))."""
+    return np.add.reduce(points * points, axis=1)
+
+
 def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) -> float:
     """CPD's uniform-component constant c = (2 pi sigma^2)^(d/2) w_o / (1 - w_o) n1 / n2."""
     return float((2.0 * np.pi * sigma2) ** (0.5 * dim) * outlier / (1.0 - outlier) * n1 / n2)
@@ -134,13 +139,16 @@ def _exp(x: np.ndarray) -> np.ndarray:
 
 
 def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
-           normals: Optional[tuple[np.ndarray, np.ndarray]] = None, kappa: float = 0.0):
+           normals: Optional[tuple[np.ndarray, np.ndarray]] = None, kappa: float = 0.0,
+           zz: Optional[np.ndarray] = None):
     """Posterior masses of the mixture: exact when ``k`` is None, else truncated to each target
     point's k nearest source points (a k-d tree query, O(n2 k log n1)).
 
     With ``normals`` = (NY (n1, dim), NZ (n2, dim)), unit and unsigned, each Gaussian is weighted
     by the Watson factor exp(kappa (|ny_i . nz_j| - 1)): a source point whose surface is turned
-    against the target's there explains it less (the M-step is unchanged).
+    against the target's there explains it less (the M-step is unchanged).  ``zz``: the target
+    points' squared lengths |z_j|^2 (n2,), when the caller keeps them over iterations (None:
+    computed here).
 
     Returns P1 (n1,) = sum_j P_ij, PZ (n1, dim) = sum_j P_ij z_j, sum_ij P_ij |z_j|^2 and
     N_P = sum_ij P_ij.
@@ -165,26 +173,29 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
         e += cos
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
-    top = np.max(e, axis=1)
+    top = np.maximum.reduce(e, axis=1)
     e -= top[:, None]
     g = _exp(e)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     # c exp(kappa - top), capped where the outlier alone explains the row (exp would overflow).
     uniform = np.exp(np.minimum(np.log(c) + (kappa if watson else 0.0) - top, 700.0))
     # P_ij = g_ij r_j with r_j = 1 / (sum_i g_ij + uniform_j); the sums over j take r as weights.
-    total = np.sum(g, axis=1)
+    total = np.add.reduce(g, axis=1)
     r = 1.0 / (total + uniform)
     rows = total * r
-    pzz = float(rows @ np.sum(Z * Z, axis=1))
+    pzz = float(rows @ (squared_lengths(Z) if zz is None else zz))
     if dense:
-        sums = g.T @ np.column_stack([r, Z * r[:, None]])
-        return sums[:, 0], np.ascontiguousarray(sums[:, 1:]), pzz, float(rows.sum())
+        weights = np.empty((Z.shape[0], dim + 1))
+        weights[:, 0] = r
+        np.multiply(Z, r[:, None], out=weights[:, 1:])
+        sums = g.T @ weights
+        return sums[:, 0], np.ascontiguousarray(sums[:, 1:]), pzz, float(np.add.reduce(rows))
     flat, p = idx.ravel(), (g * r[:, None]).ravel()
     P1 = np.bincount(flat, weights=p, minlength=n1)
     kk = idx.shape[1]
     PZ = np.column_stack([np.bincount(flat, weights=p * np.repeat(Z[:, a], kk), minlength=n1)
                           for a in range(dim)])
-    return P1, PZ, pzz, float(rows.sum())
+    return P1, PZ, pzz, float(np.add.reduce(rows))
 
 
 def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray,
@@ -198,13 +209,13 @@ def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray,
     (:func:`modalmorph.geometry.rotation_of`), s = tr(R^T C) / sum_i P1_i |u_i - mu_u|^2 and
     t = mu_z - s R mu_u.  ``prior`` = (R0, k): the rotation's von Mises-Fisher prior (see
     :func:`modalmorph.geometry.fit_similarity`; k in the units of sum P1 |u|^2)."""
-    total = float(np.sum(P1))
-    mu_u, mu_z = P1 @ U / total, np.sum(PZ, axis=0) / total
+    total = float(np.add.reduce(P1))
+    mu_u, mu_z = P1 @ U / total, np.add.reduce(PZ, axis=0) / total
     a = U - mu_u
     C = (PZ - P1[:, None] * mu_z).T @ a
     R = rotation_of(C if prior is None or prior[1] <= 0 else C + prior[1] * np.asarray(prior[0]))
-    denom = float(P1 @ np.sum(a * a, axis=1))
-    scale = float(np.sum(R * C)) / denom if denom > 0 else 1.0
+    denom = float(P1 @ squared_lengths(a))
+    scale = float(np.add.reduce(R * C, axis=None)) / denom if denom > 0 else 1.0
     if not np.isfinite(scale) or scale <= 0:
         scale = 1.0
     return Similarity(rotation=R, scale=scale, translation=mu_z - scale * mu_u @ R.T)
@@ -220,12 +231,14 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
     n1, dim, r = Phi.shape
     s, R, t = sim.scale, sim.rotation, sim.translation
     # P1_i q_i = R^T (PZ_i - P1_i t) / s - P1_i x_i, without dividing by small P1_i.
-    Pq = (PZ - P1[:, None] * t) @ R / s - P1[:, None] * X
+    p1 = P1[:, None]
+    Pq = (PZ - p1 * t) @ R / s - p1 * X
     F = Phi.reshape(n1 * dim, r)
-    A = F.T @ (np.repeat(P1, dim)[:, None] * F)
+    A = F.T @ (Phi * p1[:, :, None]).reshape(n1 * dim, r)
     b = F.T @ Pq.ravel()
-    lhs = s * s * A + stiffness * sigma2 * n_p * np.diag(lam)
-    _, w, info = dposv(lhs, s * s * b)
+    lhs = s * s * A
+    lhs.flat[::r + 1] += stiffness * sigma2 * n_p * lam
+    _, w, info = dposv(lhs, s * s * b, overwrite_a=1, overwrite_b=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"the modal system is not positive definite (posv info {info})")
     return w
@@ -281,10 +294,11 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
     U = X + Phi @ w                                      # the deformed source, x_i + Phi_i w
     Y = sim.apply(U)
+    zz = squared_lengths(Z)
     iteration = 0
     for iteration in range(1, iterations + 1):
         turned = None if normals is None else (normals[0] @ sim.rotation.T, normals[1])
-        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, turned, kappa)
+        P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, turned, kappa, zz)
         if n_p <= 1e-12:
             break
         # The prior log p(R) = spin N_P tr(R^T R0) against the data term's (s / sigma^2) tr(R^T C):
@@ -296,7 +310,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
             U = X + Phi @ w
         Y = sim.apply(U)
         # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
-        residual = pzz - 2.0 * float(np.sum(PZ * Y)) + float(P1 @ np.sum(Y * Y, axis=1))
+        residual = pzz - 2.0 * float(np.add.reduce(PZ * Y, axis=None)) + float(P1 @ squared_lengths(Y))
         new = max(residual / (n_p * dim), SIGMA2_FLOOR)
         done = abs(new - sigma2) <= tolerance * sigma2
         sigma2 = new

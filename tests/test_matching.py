@@ -149,6 +149,19 @@ def test_block_maps_are_scipys_procrustes(seed, widths):
 
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), size=st.integers(1, 60), ties=st.booleans())
+def test_reliable_median_is_numpys(seed, size, ties):
+    """The rejection's median (one partition) is np.median bit for bit, odd and even counts, with
+    repeated values too."""
+    from modalmorph.correspond.matching import _median
+    rng = np.random.default_rng(seed)
+    z = rng.exponential(size=size)
+    if ties:
+        z = np.round(z, 1)
+    assert _median(z) == float(np.median(z))
+
+
 @pytest.mark.parametrize("element", ["sclaroff", "axial"])
 @pytest.mark.parametrize("pair", ["contour-0", "contour-1", "contour-2", "surface-1"])
 def test_screened_starts_pick_what_every_start_run_to_convergence_picks(element, pair):

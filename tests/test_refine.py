@@ -276,7 +276,8 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
     X = _ellipse(30)
     calls = []
 
-    def fake(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None):
+    def fake(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
+             fit_last=True):
         score = 1.0 if not calls else (turned if len(calls) == 1 else 5.0)
         calls.append(rotation)
         return (np.full((3, 3), score), None, None, rotation, 1, None)

@@ -18,6 +18,7 @@ other, and the displacement vectors turn with the shape.  ModalMorph therefore c
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -78,22 +79,25 @@ def features(modes: Modes, count: int) -> tuple[np.ndarray, np.ndarray]:
 def blocks(values1: np.ndarray, values2: np.ndarray, gap: float = BLOCK_GAP) -> list[slice]:
     """Split mode indices 0..p-1 into runs separated by a relative gap in both spectra."""
     p = min(values1.size, values2.size)
-    edges = [0]
-    for k in range(p - 1):
-        r1 = values1[k + 1] / max(values1[k], np.finfo(float).tiny)
-        r2 = values2[k + 1] / max(values2[k], np.finfo(float).tiny)
-        if min(r1, r2) > 1.0 + gap:
-            edges.append(k + 1)
-    edges.append(p)
+    tiny = np.finfo(float).tiny
+    r1 = values1[1:p] / np.maximum(values1[:p - 1], tiny)
+    r2 = values2[1:p] / np.maximum(values2[:p - 1], tiny)
+    edges = [0] + (np.flatnonzero(np.minimum(r1, r2) > 1.0 + gap) + 1).tolist() + [p]
     return [slice(a, b) for a, b in zip(edges[:-1], edges[1:])]
 
 
 def affinity(F1: np.ndarray, F2: np.ndarray) -> np.ndarray:
-    """Z_ij = sum over modes and components of (F1_i - F2_j)^2, divided by the mode count."""
+    """Z_ij = sum over modes and components of (F1_i - F2_j)^2, divided by the mode count.
+
+    |a_i|^2 + |b_j|^2 - 2 a_i . b_j of the flattened features, in place on one (n1, n2) array
+    (the product a (-2 b)^T is -2 a b^T exactly: a power-of-2 scale commutes with rounding)."""
     a = F1.reshape(F1.shape[0], -1)
     b = F2.reshape(F2.shape[0], -1)
-    Z = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :] - 2.0 * a @ b.T
-    return np.maximum(Z, 0.0) / F1.shape[2]
+    Z = np.sum(a * a, axis=1)[:, None] + np.sum(b * b, axis=1)[None, :]
+    Z += a @ (-2.0 * b).T
+    np.maximum(Z, 0.0, out=Z)
+    Z /= F1.shape[2]
+    return Z
 
 
 def block_diagonal(block_maps: list[np.ndarray], runs: list[slice]) -> np.ndarray:
@@ -108,9 +112,11 @@ def aligned(F2: np.ndarray, rotation: np.ndarray, block_maps: list[np.ndarray],
             runs: list[slice]) -> np.ndarray:
     """Target features turned into the source's frame and mixed by each block's transform:
     out_n = rotation^T F2_n Q, Q the :func:`block_diagonal` of the maps, as one product of the
-    flattened features with kron(rotation, Q)."""
+    flattened features with kron(rotation, Q) (its entries R_ab Q_cd formed by broadcasting, as
+    numpy's kron forms them, without its generic reshaping)."""
     n, dim, p = F2.shape
-    K = np.kron(rotation, block_diagonal(block_maps, runs))
+    Q = block_diagonal(block_maps, runs)
+    K = (rotation[:, None, :, None] * Q[None, :, None, :]).reshape(dim * p, dim * p)
     return (F2.reshape(n, dim * p) @ K).reshape(n, dim, p)
 
 
@@ -124,12 +130,10 @@ def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray
     """
     p = F1.shape[2]
     C = F2r[j].reshape(-1, p).T @ F1[i].reshape(-1, p)
-    widths = np.array([run.stop - run.start for run in runs])
     maps: list[np.ndarray] = [np.empty((0, 0))] * len(runs)
-    for width in np.unique(widths):
-        picked = np.flatnonzero(widths == width)
-        M = np.stack([C[runs[k], runs[k]] for k in picked])
-        if width == 1:
+    for picked, modes in _width_groups(tuple((run.start, run.stop) for run in runs)):
+        M = C[modes[:, :, None], modes[:, None, :]]
+        if modes.shape[1] == 1:
             Q = np.copysign(np.ones_like(M), M)
         else:
             u, _, vt = np.linalg.svd(M)
@@ -137,6 +141,23 @@ def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray
         for k, q in zip(picked, Q):
             maps[k] = q
     return maps
+
+
+@lru_cache(maxsize=64)
+def _width_groups(bounds: tuple[tuple[int, int], ...]) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """The blocks (start, stop) grouped by width, ascending: per width, the blocks' numbers (k,)
+    and their mode indices (k, width), so that one fancy index gathers a width's cross-products
+    (a pure function of the block bounds, cached: every alternation of a matching asks it)."""
+    widths = np.array([stop - start for start, stop in bounds])
+    starts = np.array([start for start, _ in bounds])
+    groups = []
+    for width in np.unique(widths):
+        picked = np.flatnonzero(widths == width)
+        modes = starts[picked][:, None] + np.arange(width)
+        for array in (picked, modes):
+            array.flags.writeable = False
+        groups.append((picked, modes))
+    return tuple(groups)
 
 
 def assign(Z: np.ndarray, rule: str) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +178,17 @@ def reliable(z: np.ndarray, max_affinity: float) -> np.ndarray:
     """
     if z.size == 0:
         return np.zeros(0, dtype=bool)
-    return z <= max_affinity * max(float(np.median(z)), AFFINITY_FLOOR)
+    return z <= max_affinity * max(_median(z), AFFINITY_FLOOR)
+
+
+def _median(z: np.ndarray) -> float:
+    """numpy's median of a non-empty finite 1D array (the middle value, or the mean of the two
+    middle ones), from one partition without np.median's generic axis and NaN handling."""
+    h = z.size // 2
+    if z.size % 2:
+        return float(np.partition(z, h)[h])
+    low, high = np.partition(z, (h - 1, h))[h - 1:h + 1]
+    return float((low + high) / 2.0)
 
 
 def rotation_angle(rotation: np.ndarray) -> float:
@@ -167,17 +198,28 @@ def rotation_angle(rotation: np.ndarray) -> float:
     return float(np.degrees(Rotation.from_matrix(rotation).magnitude()))
 
 
-def _turn(axis: np.ndarray, degrees: float) -> np.ndarray:
-    return Rotation.from_rotvec(np.deg2rad(degrees) * axis).as_matrix()
+def _turns(axes: list[np.ndarray], degrees: list[float]) -> list[np.ndarray]:
+    """Rotation matrices of the turns by ``degrees`` about the unit ``axes`` (3D), in one call."""
+    vectors = np.array([np.deg2rad(t) * axis for axis, t in zip(axes, degrees)])
+    return list(Rotation.from_rotvec(vectors).as_matrix())
+
+
+def _principal(X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Principal variances (ascending) and axes (columns) of the shape X (n, dim)."""
+    return np.linalg.eigh(np.cov(X.T))
 
 
 def near_symmetric_axes(X: np.ndarray) -> list[np.ndarray]:
     """Principal axes (unit, 3D) about which the shape X (n, dim) is near-symmetric: the two other
     principal variances within :data:`SYMMETRY_RATIO`.  In 2D, [the normal] when the two
     variances are that close, else []."""
-    values, vectors = np.linalg.eigh(np.cov(X.T))
+    return _near_symmetric(*_principal(X))
+
+
+def _near_symmetric(values: np.ndarray, vectors: np.ndarray) -> list[np.ndarray]:
+    """:func:`near_symmetric_axes` from the principal variances and axes."""
     values = np.maximum(values, np.finfo(float).tiny)
-    if X.shape[1] == 2:
+    if values.size == 2:
         return [np.array([0.0, 0.0, 1.0])] if values[1] / values[0] <= SYMMETRY_RATIO else []
     axes = []
     for k in range(3):
@@ -194,22 +236,26 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
     (:func:`near_symmetric_axes`)."""
     dim = X.shape[1]
     a = START_ANGLE
+    values, vectors = _principal(X)
+    symmetric = _near_symmetric(values, vectors)
     if dim == 2:
-        angles = [a, -a] + ([2 * a, -2 * a] if near_symmetric_axes(X) else [])
-        return [np.eye(2)] + [_turn(np.array([0.0, 0.0, 1.0]), t)[:2, :2] for t in angles]
-    turns = [np.eye(3)]
-    for axis in np.linalg.eigh(np.cov(X.T))[1].T:
-        turns += [_turn(axis, a), _turn(axis, -a)]
-    for axis in near_symmetric_axes(X):
-        turns += [_turn(axis, 2 * a), _turn(axis, -2 * a)]
-    return turns
+        angles = [a, -a] + ([2 * a, -2 * a] if symmetric else [])
+        normal = np.array([0.0, 0.0, 1.0])
+        return [np.eye(2)] + [R[:2, :2] for R in _turns([normal] * len(angles), angles)]
+    axes = [axis for axis in vectors.T for _ in (a, -a)] + [axis for axis in symmetric for _ in (a, -a)]
+    angles = [a, -a] * 3 + [2 * a, -2 * a] * len(symmetric)
+    return [np.eye(3)] + _turns(axes, angles)
 
 
-def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None):
+def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
+              fit_last=True):
     """Alternate correspondences and alignment from a start rotation;
     (Z, rows, cols, rotation, iterations, block maps).  ``resume``: what an earlier call returned
     when it stopped at its ``iterations``; the run continues exactly where it stopped (its rotation
-    and maps, its last assignment as the one a repeat ends on), up to ``iterations`` in all."""
+    and maps, its last assignment as the one a repeat ends on), up to ``iterations`` in all.
+    ``fit_last`` False: a run stopped at ``iterations`` returns None for the rotation and maps
+    instead of fitting them to its last assignment (a screened start that may never resume); a
+    resume fits them first, as the stopped run would have."""
     dim = X1.shape[1]
     if resume is None:
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
@@ -220,6 +266,8 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
     else:
         _, rows, cols, rotation, done, maps = resume
         previous = (rows.tobytes(), cols.tobytes())
+        if rotation is None:
+            rotation, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
     for iteration in range(done + 1, iterations + 1):
         Z = affinity(F1, aligned(F2, rotation, maps, runs))
         rows, cols = assign(Z, rule)
@@ -229,24 +277,34 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
         if key == previous or rows.size < dim + 1:
             break
         previous = key
-        rotation = fit_similarity(X1[rows], X2[cols]).rotation
-        maps = fit_block_maps(F1, np.matmul(rotation.T, F2), rows, cols, runs)
+        if iteration == iterations and not fit_last:
+            rotation = maps = None
+            break
+        rotation, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
     return Z, rows, cols, rotation, iteration, maps
+
+
+def _alignment(X1, X2, F1, F2, runs, rows, cols):
+    """The rotation (Horn) and block maps (:func:`fit_block_maps`) fitted to the pairs."""
+    rotation = fit_similarity(X1[rows], X2[cols]).rotation
+    return rotation, fit_block_maps(F1, np.matmul(rotation.T, F2), rows, cols, runs)
 
 
 def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     """The alternation from the shapes' own orientation, unless the best run from a turned start
     (:func:`start_rotations`) has an objective (mean row minimum of Z) lower by more than
     :data:`ORIENTATION_MARGIN`.  The turned starts run :data:`SCREEN_ITERATIONS` alternations
-    each; the one with the lowest objective then resumes, exactly as if it had not been stopped,
-    up to :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
+    each (without the alignment of their last assignment, which only a resumed run uses); the one
+    with the lowest objective then resumes, exactly as if it had not been stopped, up to
+    :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
     ``orientation`` (which start won, both objectives)."""
     starts = start_rotations(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS)
     given_score = _objective(given[0])
     best, best_score, best_start = given, np.inf, 0
     for number, start in enumerate(starts[1:], 1):
-        run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, SCREEN_ITERATIONS)
+        run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, SCREEN_ITERATIONS,
+                        fit_last=False)
         score = _objective(run[0])
         if score < best_score:
             best, best_score, best_start = run, score, number

@@ -96,6 +96,21 @@ def test_vertex_normals_are_unsigned_and_normal_to_the_shape():
     assert vertex_normals(Shape(P)) is None
 
 
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), corners=st.integers(2, 3), cells=st.integers(1, 40))
+def test_vertex_normal_tensor_sums_are_add_at_bit_for_bit(seed, corners, cells):
+    """The per-vertex sums of the cells' tensors (one bincount) equal np.add.at once per corner,
+    bit for bit, with vertices repeated within and across cells and some in no cell."""
+    from modalmorph.correspond.normals import _corner_sums
+    rng = np.random.default_rng(seed)
+    c = rng.integers(0, 12, size=(cells, corners))
+    values = rng.normal(size=(cells, corners * corners)) * rng.exponential(size=(cells, 1))
+    want = np.zeros((15, corners * corners))
+    for corner in range(corners):
+        np.add.at(want, c[:, corner], values)
+    assert np.array_equal(_corner_sums(c, values, 15), want)
+
+
 @pytest.mark.parametrize("dim", [2, 3])
 def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
     """fit_similarity(prior=(R0, k)): k = 0 is the plain fit, a huge k returns R0, and between
@@ -276,8 +291,7 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
     X = _ellipse(30)
     calls = []
 
-    def fake(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
-             fit_last=True):
+    def fake(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None, **options):
         score = 1.0 if not calls else (turned if len(calls) == 1 else 5.0)
         calls.append(rotation)
         return (np.full((3, 3), score), None, None, rotation, 1, None)

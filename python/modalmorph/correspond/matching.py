@@ -248,18 +248,19 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
 
 
 def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
-              fit_last=True):
+              fit_last=True, tree=None):
     """Alternate correspondences and alignment from a start rotation;
     (Z, rows, cols, rotation, iterations, block maps).  ``resume``: what an earlier call returned
     when it stopped at its ``iterations``; the run continues exactly where it stopped (its rotation
     and maps, its last assignment as the one a repeat ends on), up to ``iterations`` in all.
     ``fit_last`` False: a run stopped at ``iterations`` returns None for the rotation and maps
     instead of fitting them to its last assignment (a screened start that may never resume); a
-    resume fits them first, as the stopped run would have."""
+    resume fits them first, as the stopped run would have.  ``tree``: a cKDTree of X1 for the
+    start's nearest points (built when None; the starts of one matching share one)."""
     dim = X1.shape[1]
     if resume is None:
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
-        _, i0 = cKDTree(X1).query(X2 @ rotation)
+        _, i0 = (cKDTree(X1) if tree is None else tree).query(X2 @ rotation)
         j0 = np.arange(X2.shape[0])
         maps = fit_block_maps(F1, np.matmul(rotation.T, F2), i0, j0, runs)
         previous, done = None, 0
@@ -299,12 +300,13 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
     ``orientation`` (which start won, both objectives)."""
     starts = start_rotations(X1)
-    given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS)
+    tree = cKDTree(X1)
+    given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS, tree=tree)
     given_score = _objective(given[0])
     best, best_score, best_start = given, np.inf, 0
     for number, start in enumerate(starts[1:], 1):
         run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, SCREEN_ITERATIONS,
-                        fit_last=False)
+                        fit_last=False, tree=tree)
         score = _objective(run[0])
         if score < best_score:
             best, best_score, best_start = run, score, number

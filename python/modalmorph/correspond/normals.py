@@ -43,12 +43,20 @@ def vertex_normals(shape: Shape) -> Optional[np.ndarray]:
         return None
     unit, size = cell_normals(points, cells)
     outer = size[:, None, None] * unit[:, :, None] * unit[:, None, :]
-    tensor = np.zeros((points.shape[0], dim, dim))
-    for corner in range(dim):
-        np.add.at(tensor, cells[:, corner], outer)
+    tensor = _corner_sums(cells, outer.reshape(-1, dim * dim), points.shape[0]).reshape(-1, dim, dim)
     if np.any(np.trace(tensor, axis1=1, axis2=2) <= 0.0):
         return None
     return np.linalg.eigh(tensor)[1][:, :, -1]
+
+
+def _corner_sums(cells: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """Per vertex (n, k), the sum of ``values`` (c, k) over the cells (c, corners) it is a corner
+    of: one bincount, summing corner 0's cells in order, then corner 1's, ... (the order of
+    np.add.at once per corner, so the same sums bit for bit, without add.at's per-index cost)."""
+    k = values.shape[1]
+    slots = (cells.T.reshape(-1, 1) * k + np.arange(k)).ravel()
+    weights = np.tile(values, (cells.shape[1], 1)).ravel()
+    return np.bincount(slots, weights, minlength=n * k).reshape(n, k)
 
 
 #: Points put inside each segment of a contour (at the quarter, half and three-quarter marks), so

@@ -131,10 +131,12 @@ EXP_CUTOFF = -50.0
 
 
 def _exp(x: np.ndarray) -> np.ndarray:
-    """np.exp(x) where x >= :data:`EXP_CUTOFF`, 0 elsewhere (the same shape)."""
-    out = np.zeros_like(x)
-    live = x >= EXP_CUTOFF
-    out[live] = np.exp(x[live])
+    """np.exp(x) where x >= :data:`EXP_CUTOFF`, 0 elsewhere (the same shape).  The ufunc's mask
+    (``where``) skips the rest in place, without gathering and scattering the live entries (CAP
+    endocardium 120 -> 107 late in the EM: 0.030 ms a call against 0.046 ms;
+    bench/bench_matching.py)."""
+    out = np.zeros(x.shape)
+    np.exp(x, out=out, where=x >= EXP_CUTOFF)
     return out
 
 
@@ -166,10 +168,10 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
         e = (d * d).reshape(idx.shape) * (-0.5 / sigma2)
     watson = normals is not None and kappa > 0
     if watson:
-        cos = (normals[1] @ normals[0].T if dense
-               else np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
+        # kappa |ny . nz| = |ny . (kappa nz)|: the factor on the n2 normals, not on the n2 x n1 products.
+        cos = (kappa * normals[1] @ normals[0].T if dense
+               else np.einsum("jkd,jd->jk", normals[0][idx], kappa * normals[1]))
         np.abs(cos, out=cos)
-        cos *= kappa
         e += cos
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
     # tiny sigma^2 cannot underflow every Gaussian of a row to zero.

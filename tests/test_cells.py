@@ -214,6 +214,7 @@ def test_small_cell_distances_equal_the_locator_and_brute_force(seed, dim, shape
     query = rng.normal(scale=2.0, size=(int(rng.integers(1, 80)), dim))
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(C, "PAIR_BLOCK", block)
+        patch.setattr(C, "EVAL_BLOCK", min(block, C.EVAL_BLOCK))
         got = C.small_cell_distances(frames, cells, kind, query)
     for f in range(shapes):
         assert np.array_equal(got[f], CellLocator.on_cells(frames[f], cells, kind).query(query).distance)

@@ -22,7 +22,8 @@ The result is exact (to rounding).
 """
 from __future__ import annotations
 
-from typing import NamedTuple, Optional, Union
+from functools import cached_property
+from typing import Iterable, Iterator, NamedTuple, Optional, Union
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -38,9 +39,12 @@ SEED = 4
 #: Queries per vectorised block (bounds the temporary arrays to tens of megabytes).
 BLOCK = 16384
 #: Most cells of a shape measured by :func:`small_cell_distances` (bounds on every query-cell
-#: pair) instead of a :class:`CellLocator`, and the pairs bounded at once.
+#: pair) instead of a :class:`CellLocator`, the pairs bounded at once, and the pairs evaluated
+#: at once (their temporary arrays below glibc's 128 KB mmap threshold, see
+#: :meth:`PairCells.distances`).
 SMALL_CELLS = 1024
-PAIR_BLOCK = 131072
+PAIR_BLOCK = 32768
+EVAL_BLOCK = 2048
 #: Slack of the squared centroid distances of :func:`small_cell_distances`, relative to the
 #: largest squared distance of a centroid or query from their common origin (the matrix product's
 #: rounding is a few 1e-16 of it), and of its plane bound, relative to that distance.
@@ -119,8 +123,14 @@ class CellLocator:
         groups.sort(key=len, reverse=True)
         self._groups = [(m, cKDTree(centroids[m]), float(radius[m].max())) for m in groups]
         self._radius = radius
-        self._sides = _cell_sides(np.transpose(corners, (2, 1, 0)), self.kind)
+        self._sides = _cell_sides(list(np.transpose(corners, (1, 2, 0))), self.kind)
         self._a, self._ab, self._ac, self._gram = self._sides
+
+    @cached_property
+    def pairs(self) -> "PairCells":
+        """Its cells (segments or triangles) as :func:`small_cell_distances` measures them, built
+        on first use and kept (a morph's target is measured by every frame of every re-solve)."""
+        return PairCells(self.points[None], self.cells, self.kind)
 
     def query(self, query: np.ndarray) -> Closest:
         """Closest points on the cells of every query point.
@@ -232,15 +242,16 @@ class CellLocator:
         return np.column_stack([1.0 - v - w, v, w])
 
 
-def _cell_sides(corners_t: np.ndarray, kind: str) -> tuple:
-    """Per cell, coordinates first, from its corners (dim, 2|3, c): its first vertex a (dim, c),
-    its sides ab and ac from a (ac None for segments) and their Gram entries, (ab.ab,) or
-    (ab.ab, ab.ac, ac.ac), as :func:`_closest_on` takes them."""
-    a = np.ascontiguousarray(corners_t[:, 0])
-    ab = np.ascontiguousarray(corners_t[:, 1] - corners_t[:, 0])
+def _cell_sides(corners: list, kind: str) -> tuple:
+    """Per cell, coordinates first, from its corners (2 or 3 arrays (dim, c), the cells' first,
+    second, third vertices): its first vertex a (dim, c), its sides ab and ac from a (ac None for
+    segments) and their Gram entries, (ab.ab,) or (ab.ab, ab.ac, ac.ac), as :func:`_closest_on`
+    takes them."""
+    a = np.ascontiguousarray(corners[0])
+    ab = np.ascontiguousarray(corners[1] - corners[0])
     if kind == "segments":
         return a, ab, None, (_dot(ab, ab),)
-    ac = np.ascontiguousarray(corners_t[:, 2] - corners_t[:, 0])
+    ac = np.ascontiguousarray(corners[2] - corners[0])
     return a, ab, ac, (_dot(ab, ab), _dot(ab, ac), _dot(ac, ac))
 
 
@@ -248,8 +259,10 @@ def _cell_closest(q: np.ndarray, sides: tuple, cell: np.ndarray) -> np.ndarray:
     """Closest points (m, dim) of q (m, dim) on the cells ``cell`` (m,) of ``sides``
     (:func:`_cell_sides`)."""
     a, ab, ac, gram = sides
-    return _closest_on(q, a[:, cell], ab[:, cell], None if ac is None else ac[:, cell],
-                       tuple(g[cell] for g in gram))
+    # np.take: a gather along the last axis several times faster than fancy indexing.
+    return _closest_on(q, np.take(a, cell, axis=1), np.take(ab, cell, axis=1),
+                       None if ac is None else np.take(ac, cell, axis=1),
+                       tuple(g.take(cell) for g in gram))
 
 
 def _closest_on(q: np.ndarray, a: np.ndarray, ab: np.ndarray, ac: Optional[np.ndarray],
@@ -287,7 +300,15 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
     -------
     (F, p) float array
         Distances, same unit: those :meth:`CellLocator.query` returns (the same arithmetic on the
-        same nearest cell).
+        same nearest cell).  See :class:`PairCells`, which this builds and queries (a locator keeps
+        one of its own cells, :attr:`CellLocator.pairs`).
+    """
+    return PairCells(points, cells, kind).distances(query)
+
+
+class PairCells:
+    """The cells of F shapes of one topology, measured by bounds on every (query, cell) pair
+    (:func:`small_cell_distances`); built once, queried many times.
 
     Every point of a cell is within r of its centroid m (r its largest vertex distance from m),
     and within w of the plane (2D: the line) through m normal to the cell's unit normal n (w its
@@ -300,99 +321,163 @@ def small_cell_distances(points: np.ndarray, cells: np.ndarray, kind: str,
     (|q|^2 + |m|^2 - 2 q.m about a common origin); the first bound's test allows for their
     rounding (:data:`PAIR_MARGIN`), the second is taken on the exact differences, so the tests
     can only let a few more pairs through.
+
+    Parameters
+    ----------
+    points : (F, n, dim) float array
+        Vertices of F shapes of one topology.
+    cells : (c, 2|3) int array
+        Their segments or triangles (``kind``, see :func:`cells_of`).
     """
-    points = np.asarray(points, dtype=np.float64)
-    query = np.asarray(query, dtype=np.float64)
-    count, dim = points.shape[0], points.shape[2]
-    corners = points[:, cells]                                         # (F, c, k, dim)
-    centroids = corners.mean(axis=2)
-    spokes = corners - centroids[:, :, None]
-    radius = np.sqrt(np.max(np.sum(spokes ** 2, axis=3), axis=2)).ravel()
-    # Every cell of every shape (F c of them, shape-major), coordinates first: its first vertex,
-    # its sides and their Gram entries (:func:`_cell_sides`, as the locator's); then its unit
-    # normal (0 where it has none) and its vertices' largest distance from its plane.
-    sides = _cell_sides(np.transpose(corners, (3, 2, 0, 1)).reshape(dim, corners.shape[2], -1), kind)
-    _, ab, ac, _ = sides
-    normal = _unit_normals(ab, ac)                                     # (F c, dim)
-    slab = np.max(np.abs(np.einsum("fckd,fcd->fck", spokes, normal.reshape(count, -1, dim))),
-                  axis=2).ravel()
 
-    def distance(q: np.ndarray, cell: np.ndarray) -> np.ndarray:
-        """Distances (m,) of q (m, dim) to the flat cells ``cell`` (m,): the locator's arithmetic."""
-        return _gap_length(_cell_closest(q, sides, cell) - q)
+    def __init__(self, points: np.ndarray, cells: np.ndarray, kind: str) -> None:
+        points = np.asarray(points, dtype=np.float64)
+        self.count, dim = points.shape[0], points.shape[2]
+        self.cell_count = len(cells)
+        # Every cell of every shape (F c of them, shape-major), coordinates first (each array
+        # (dim, F c): gathers and products of whole rows are several times faster than of
+        # short (F c, dim) rows): its corners, its first vertex, its sides and their Gram
+        # entries (:func:`_cell_sides`, as the locator's: the distances are the same
+        # arithmetic), its centroid, radius, unit normal (0 where it has none) and its
+        # vertices' largest distance from its plane.
+        # (Few temporaries of that size, for the reason given in :meth:`distances`.)
+        by_axis = np.transpose(points, (2, 0, 1))                     # (dim, F, n)
+        corners = [np.take(by_axis, cells[:, j], axis=2).reshape(dim, -1) for j in range(cells.shape[1])]
+        self.sides = _cell_sides(corners, kind)
+        _, ab, ac, _ = self.sides
+        self.centroids = corners[0] + corners[1]                       # (dim, F c)
+        for x in corners[2:]:
+            self.centroids += x
+        self.centroids /= len(corners)
+        self.normal = _unit_normals(ab, ac)                            # (dim, F c)
+        spoke = np.empty_like(self.centroids)
+        radius2, self.slab = np.zeros(self.centroids.shape[1]), np.zeros(self.centroids.shape[1])
+        for x in corners:
+            np.subtract(x, self.centroids, out=spoke)
+            np.maximum(radius2, _dot(spoke, spoke), out=radius2)
+            np.maximum(self.slab, np.abs(_dot(spoke, self.normal)), out=self.slab)
+        self.radius = np.sqrt(radius2)
+        self.origin = self.centroids.mean(axis=1)
+        # The product's columns: -2 m, |m|^2 and 1 for every centroid m about the origin.
+        self.columns = np.empty((dim + 2, self.centroids.shape[1]))
+        m = np.subtract(self.centroids, self.origin[:, None], out=self.columns[:dim])
+        self.m2 = _dot(m, m)
+        m *= -2.0
+        self.columns[dim], self.columns[dim + 1] = self.m2, 1.0
 
-    flat_centroids = centroids.reshape(-1, dim)                        # (F c, dim), shape-major
-    origin = flat_centroids.mean(axis=0)
-    m = flat_centroids - origin
-    qc = query - origin
-    m2, q2 = np.sum(m * m, axis=1), np.sum(qc * qc, axis=1)
-    columns = np.vstack([-2.0 * m.T, m2, np.ones(len(m))])             # (dim + 2, F c)
-    lifted = np.column_stack([qc, np.ones(len(qc)), q2])               # (p, dim + 2)
-    extent2 = float(m2.max()) + float(q2.max())
-    # (r + s)^2 >= r^2 + PAIR_MARGIN extent^2: the first test's allowance for the product's rounding.
-    reach = (radius + np.sqrt(PAIR_MARGIN * extent2)).reshape(count, -1)
-    slack = PLANE_SLACK * np.sqrt(extent2)
-    cell_count = len(cells)
-    shift = np.arange(count) * cell_count                              # each shape's first cell
-    rows = max(1, PAIR_BLOCK // (count * cell_count))
-    blocks = [slice(start, start + rows) for start in range(0, len(query), rows)]
+    def distances(self, query: np.ndarray) -> np.ndarray:
+        """Distances (F, p) of query points (p, dim) to the nearest cell of every shape, exact (as
+        :func:`small_cell_distances`)."""
+        query = np.asarray(query, dtype=np.float64)
+        qc = query - self.origin
+        q2 = np.sum(qc * qc, axis=1)
+        lifted = np.column_stack([qc, np.ones(len(qc)), q2])           # (p, dim + 2)
+        extent2 = float(self.m2.max()) + float(q2.max())
+        # (r + s)^2 >= r^2 + PAIR_MARGIN extent^2: the first test's allowance for the product's
+        # rounding.
+        reach = (self.radius + np.sqrt(PAIR_MARGIN * extent2)).reshape(self.count, -1)
+        slack = PLANE_SLACK * np.sqrt(extent2)
+        flat = self.count * self.cell_count
+        rows = max(1, PAIR_BLOCK // flat)
+        blocks = [slice(start, start + rows) for start in range(0, len(query), rows)]
+        # The blocks' arrays are reused: numpy allocates every temporary afresh, and one of more
+        # than glibc's mmap threshold (128 KB by default) gets fresh pages whose first touch costs
+        # several times the arithmetic on them.
+        squared = np.empty((rows, flat))
+        bound = np.empty((rows, self.count, self.cell_count))
+        inside = np.empty(bound.shape, dtype=bool)
 
-    def squared(b: slice) -> np.ndarray:
-        """Squared centroid distances (b, F, c) of the block's queries, every shape's cells."""
-        return (lifted[b] @ columns).reshape(-1, count, cell_count)
+        def product(b: slice) -> np.ndarray:
+            """Squared centroid distances (b, F, c) of the block's queries, every shape's cells."""
+            size = len(lifted[b])
+            return np.matmul(lifted[b], self.columns, out=squared[:size]).reshape(size, self.count, -1)
 
-    # Two passes over the blocks (the product is cheaper than keeping it): the nearest centroids,
-    # whose cells are then evaluated at once; the pairs the centroid bound leaves open, evaluated
-    # a few blocks at a time (up to PAIR_BLOCK pairs).  (flatnonzero: numpy's nonzero of a 3-d
-    # mask is ten times slower than of a flat one.)
-    nearest = np.concatenate([np.argmin(squared(b), axis=2) for b in blocks]) + shift   # (p, F)
-    best = distance(np.repeat(query, count, axis=0), nearest.ravel()).reshape(len(query), count)
+        # Two passes over the blocks (the product is cheaper than keeping it): the nearest
+        # centroids, whose cells are then evaluated at once; the pairs the centroid bound leaves
+        # open, put to the plane bound and those it leaves open evaluated, EVAL_BLOCK at a time
+        # (a bound taken with a best not yet lowered by pairs still waiting only lets more pass).
+        nearest = np.concatenate([np.argmin(product(b), axis=2) for b in blocks])
+        nearest += np.arange(self.count) * self.cell_count             # (p, F) flat cells
+        best = self._distance(np.repeat(query, self.count, axis=0),
+                              nearest.ravel()).reshape(len(query), self.count)
 
-    def evaluate(qi: np.ndarray, cell: np.ndarray) -> None:
-        """The pairs (query, flat cell) the plane bound leaves open, exactly: every (query,
-        shape)'s ``best`` lowered in place."""
-        fi = cell // cell_count
-        gap = query[qi] - flat_centroids[cell]
-        h = np.einsum("ij,ij->i", gap, normal[cell])
-        across = _gap_length(gap - h[:, None] * normal[cell])
-        lower = np.maximum(np.abs(h) - slab[cell], 0.0) ** 2 + np.maximum(across - radius[cell], 0.0) ** 2
-        limit = best[qi, fi] + slack
-        keep = (lower <= limit * limit) & (cell != nearest[qi, fi])
-        qi, fi, cell = qi[keep], fi[keep], cell[keep]
-        if len(qi):
+        def centroid_open(b: slice) -> tuple:
+            """(query, flat cell) pairs of the block within the centroid bound, (query,
+            shape)-major (flatnonzero: numpy's nonzero of a 3-d mask is ten times slower than
+            of a flat one)."""
+            sq = product(b)
+            limit = np.add(best[b, :, None], reach, out=bound[:len(sq)])
+            limit *= limit
+            qi, cell = np.divmod(np.flatnonzero(np.less_equal(sq, limit, out=inside[:len(sq)])), flat)
+            return qi + b.start, cell
+
+        by_axis = np.ascontiguousarray(query.T)
+        plane_open = (self._plane_open(by_axis, qi, cell, best, nearest, slack)
+                      for qi, cell in _batches(map(centroid_open, blocks), EVAL_BLOCK))
+        flat_best = best.reshape(-1)
+        for qi, key, cell in _batches(plane_open, EVAL_BLOCK):
             # Pairs come (query, shape)-major: each run of one (query, shape) is reduced to its
             # minimum.
-            dist = distance(query[qi], cell)
-            key = qi * count + fi
+            q = np.take(query, qi, axis=0)
+            dist = _gap_length(_cell_closest(q, self.sides, cell) - q)
             runs = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))
-            at = (qi[runs], fi[runs])
-            best[at] = np.minimum(best[at], np.minimum.reduceat(dist, runs))
+            at = key[runs]
+            flat_best[at] = np.minimum(flat_best[at], np.minimum.reduceat(dist, runs))
+        return best.T
 
-    pending, size = [], 0
-    for k, b in enumerate(blocks):
-        bound = best[b, :, None] + reach
-        bound *= bound
-        qi, cell = np.divmod(np.flatnonzero(squared(b) <= bound), count * cell_count)
-        pending.append((qi + b.start, cell))
-        size += len(qi)
-        if size >= PAIR_BLOCK or k == len(blocks) - 1:
-            evaluate(np.concatenate([q for q, _ in pending]), np.concatenate([c for _, c in pending]))
-            pending, size = [], 0
-    return best.T
+    def _plane_open(self, by_axis: np.ndarray, qi: np.ndarray, cell: np.ndarray, best: np.ndarray,
+                    nearest: np.ndarray, slack: float) -> tuple:
+        """The pairs (query ``qi``, flat cell) the plane bound leaves open, as (query, query-shape
+        key ``query F + shape``, flat cell); ``best`` (p, F) the distances found so far,
+        ``nearest`` (p, F) the cells evaluated already, ``by_axis`` the queries coordinates first
+        (dim, p)."""
+        key = qi * self.count + cell // self.cell_count
+        gap = np.take(by_axis, qi, axis=1) - np.take(self.centroids, cell, axis=1)   # (dim, m)
+        normal = np.take(self.normal, cell, axis=1)
+        h = _dot(gap, normal)
+        lower = np.maximum(np.abs(h) - self.slab[cell], 0.0) ** 2
+        gap -= h * normal
+        lower += np.maximum(np.sqrt(_dot(gap, gap)) - self.radius[cell], 0.0) ** 2
+        limit = best.reshape(-1)[key] + slack
+        keep = (lower <= limit * limit) & (cell != nearest.reshape(-1)[key])
+        return qi[keep], key[keep], cell[keep]
+
+    def _distance(self, q: np.ndarray, cell: np.ndarray) -> np.ndarray:
+        """Distances (m,) of q (m, dim) to the flat cells ``cell`` (m,): the locator's arithmetic,
+        :data:`EVAL_BLOCK` pairs at a time."""
+        out = np.empty(len(q))
+        for at in range(0, len(q), EVAL_BLOCK):
+            pick = slice(at, at + EVAL_BLOCK)
+            out[pick] = _gap_length(_cell_closest(q[pick], self.sides, cell[pick]) - q[pick])
+        return out
+
+
+def _batches(parts: Iterable[tuple], size: int) -> Iterator[tuple]:
+    """Tuples of equally long arrays from ``parts`` (such tuples), joined end to end and cut into
+    runs of ``size`` (the last one shorter)."""
+    held: Optional[tuple] = None
+    for part in parts:
+        held = part if held is None else tuple(np.concatenate(pair) for pair in zip(held, part))
+        while len(held[0]) >= size:
+            yield tuple(a[:size] for a in held)
+            held = tuple(a[size:] for a in held)
+    if held is not None and len(held[0]):
+        yield held
 
 
 def _unit_normals(ab: np.ndarray, ac: Optional[np.ndarray]) -> np.ndarray:
-    """Unit normals (m, dim) of m cells from their sides (coordinates first, (dim, m)): of a
+    """Unit normals (dim, m) of m cells from their sides (all coordinates first, (dim, m)): of a
     triangle's plane (``ac`` given), of a 2D segment's line; 0 for a 3D segment and for a cell
     without area or length (any unit vector serves: the bound it enters holds for every one)."""
     if ac is not None:
-        n = np.cross(ab.T, ac.T)
+        n = np.stack([ab[1] * ac[2] - ab[2] * ac[1], ab[2] * ac[0] - ab[0] * ac[2],
+                      ab[0] * ac[1] - ab[1] * ac[0]])
     elif len(ab) == 2:
-        n = np.column_stack([-ab[1], ab[0]])
+        n = np.stack([-ab[1], ab[0]])
     else:
-        return np.zeros(ab.T.shape)
-    size = _gap_length(n)
-    return np.divide(n, size[:, None], out=np.zeros_like(n), where=size[:, None] > 0)
+        return np.zeros(ab.shape)
+    size = np.sqrt(_dot(n, n))
+    return np.divide(n, size, out=np.zeros_like(n), where=size > 0)
 
 
 def cells_of(shape: Shape) -> tuple[np.ndarray, str]:
@@ -456,15 +541,17 @@ def _triangle_parameters(aq, ab, ac, d00, d01, d11) -> tuple[np.ndarray, np.ndar
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
         area = va + vb + vc
         vi, wi = vb / area, vc / area
-    zero, one = np.zeros_like(d1), np.ones_like(d1)
-    regions = [(d1 <= 0) & (d2 <= 0),                      # vertex a
-               (d3 >= 0) & (d4 <= d3),                      # vertex b
-               (vc <= 0) & (d1 >= 0) & (d3 <= 0),           # side ab
-               (d6 >= 0) & (d5 <= d6),                      # vertex c
-               (vb <= 0) & (d2 >= 0) & (d6 <= 0),           # side ac
-               (va <= 0) & (d4 >= d3) & (d5 >= d6)]         # side bc
-    v = np.select(regions, [zero, one, t_ab, zero, zero, 1.0 - t_bc], vi)
-    w = np.select(regions, [zero, zero, zero, one, t_ac, t_bc], wi)
+    # Each region's (v, w) written over the interior's, the last region first, so where regions
+    # overlap the first one holds (np.select's rule, without its copies of every choice).
+    v, w = vi, wi
+    for region, rv, rw in ((((va <= 0) & (d4 >= d3) & (d5 >= d6)), 1.0 - t_bc, t_bc),   # side bc
+                           (((vb <= 0) & (d2 >= 0) & (d6 <= 0)), 0.0, t_ac),            # side ac
+                           (((d6 >= 0) & (d5 <= d6)), 0.0, 1.0),                        # vertex c
+                           (((vc <= 0) & (d1 >= 0) & (d3 <= 0)), t_ab, 0.0),            # side ab
+                           (((d3 >= 0) & (d4 <= d3)), 1.0, 0.0),                        # vertex b
+                           (((d1 <= 0) & (d2 <= 0)), 0.0, 0.0)):                        # vertex a
+        np.copyto(v, rv, where=region)
+        np.copyto(w, rw, where=region)
     # Near zero area the sub-area signs are rounding noise: take the sides' closest point.
     bad = ~(area > 1e-12 * d00 * d11) | ~(np.isfinite(v) & np.isfinite(w))
     if bad.any():

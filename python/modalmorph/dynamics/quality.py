@@ -307,7 +307,7 @@ def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: st
               for f in range(count)]
     mine = np.concatenate([frames[f, i] for f, i in enumerate(own)])
     if _small(target.cells, target.kind):
-        d1 = small_cell_distances(target.points[None], target.cells, target.kind, mine)[0]
+        d1 = target.pairs.distances(mine)[0]
     else:
         d1 = target.query(mine).distance
     if _small(cells, kind) and all(len(i) == len(theirs[0]) for i in theirs):
@@ -324,6 +324,12 @@ def _group_distances(frames: np.ndarray, ends: bool, cells: np.ndarray, kind: st
         frame_cells = CellLocator.on_cells(stacked, (cells[None] + offsets).reshape(-1, cells.shape[1]),
                                            kind)
         d2 = frame_cells.query(_lift(queries, level, extent)).distance
+    if all(len(i) == len(own[0]) for i in own) and all(len(i) == len(theirs[0]) for i in theirs):
+        # As many vertices every frame, each way: one reduction per direction for all frames (a
+        # row's mean is the 1-d mean of its values, bit for bit).
+        a, b = d1.reshape(count, -1), d2.reshape(count, -1)
+        return np.column_stack([0.5 * (a.mean(axis=1) + b.mean(axis=1)),
+                                np.maximum(a.max(axis=1), b.max(axis=1))])
     out = np.empty((count, 2))
     s1 = np.cumsum([0] + [len(i) for i in own])
     s2 = np.cumsum([0] + [len(i) for i in theirs])

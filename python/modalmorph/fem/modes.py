@@ -153,6 +153,10 @@ def _basis_reduction(points: np.ndarray, sigma: float, material: Material) -> tu
     A is formed block by block, A_ab = T^T Ks_ab T for a <= b and A_ba = A_ab^T (Ks is
     symmetric): the products with the zero-padded B cost 2 dim^2 / (dim + 1) times as many
     operations (4.5 in 3D).
+
+    Ms's eigenvectors are scipy's default (MRRR, syevr): the small-mass directions kept are
+    resolved only to rounding and the model inherits it (with divide and conquer instead, the
+    constrained eigenvalues moved by up to 1e-7 relative on the bench cases).
     """
     m, dim = points.shape
     w, V = eigh(basis_mass(points, sigma, material))
@@ -252,7 +256,10 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
     n_r = R.shape[1]
     size = restricted.shape[0]
     wanted = size if count is None else int(min(max(count - n_r, 1), size))
-    values, Y = eigh(restricted, subset_by_index=None if wanted == size else [0, wanted - 1])
+    # Every mode: divide and conquer (syevd), 8-17 % less time than the default MRRR (syevr) at
+    # 250-350 rows on both numpy/scipy stacks; a subset: syevr, ahead of syevx and of a full syevd.
+    values, Y = eigh(restricted, subset_by_index=None if wanted == size else [0, wanted - 1],
+                     driver="evd" if wanted == size else "evr")
     values = zero_rounding(values)
     Z = _reflect(h, tau, np.concatenate([np.zeros((rank, values.size)), Y]), "N")
     coeffs = _per_component(T, Z).reshape(dim * m, -1)

@@ -16,7 +16,7 @@ from .cells import CellLocator
 from .fem.axial import bar_edges, bar_matrices
 from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics.energy import modal_energy, stiffness_energy
-from .dynamics.transition import Body, Transition, solve
+from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
 from .geometry import Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing
@@ -280,10 +280,11 @@ class Morpher:
 
     An interactive front end (a ParaView filter whose property is dragged, a Slicer panel) keeps
     one Morpher: when only dynamics options change (``damping``, ``k``, ``frames``, ...) the
-    models, their modes and the correspondence of the previous call are reused, and when only
-    matching options change the models are.  A stage is reused only if both shapes are equal to
-    the previous ones (points and cells compared exactly, so a shape edited in place is seen) and
-    so are the options it and the stages before it read
+    models, their modes and the correspondence of the previous call are reused (and, unless
+    ``modes_fraction`` changed, the goals' fit, :class:`modalmorph.dynamics.transition.GoalFit`),
+    and when only matching options change the models are.  A stage is reused only if both shapes
+    are equal to the previous ones (points and cells compared exactly, so a shape edited in place
+    is seen) and so are the options it and the stages before it read
     (:data:`modalmorph.options.STAGE_OPTIONS`).  The results are those of a fresh :func:`morph`:
     every stage is deterministic.  The stages reused are absent from the result's ``timings``.
     """
@@ -294,6 +295,8 @@ class Morpher:
         self._models: Optional[_Models] = None
         self._match_key: Optional[tuple] = None
         self._match: Optional[tuple[Match, ModalMatch]] = None
+        self._fit_key: Optional[tuple] = None
+        self._fit: Optional[tuple[GoalFit, float]] = None
 
     def _models_for(self, source, target, opts: Options, progress: Progress, timings: dict) -> _Models:
         t0 = time.perf_counter()
@@ -303,7 +306,7 @@ class Morpher:
         same = (self._models is not None and key == self._model_key
                 and _same_shape(S, self._shapes[0]) and _same_shape(T, self._shapes[1]))
         if not same:
-            self._models = self._match = None     # freed before the new models are built
+            self._models = self._match = self._fit = None   # freed before the new models are built
             models = _build(S, T, opts, progress, timings)
             self._shapes, self._model_key, self._models = (S, T), key, models
             timings["model"] += prepared
@@ -313,7 +316,7 @@ class Morpher:
                    timings: dict) -> tuple[Match, ModalMatch]:
         key = stage_key(opts, "matching")
         if self._match is None or key != self._match_key:
-            self._match = None
+            self._match = self._fit = None
             self._match, self._match_key = _match(models, opts, progress, timings), key
         return self._match
 
@@ -333,7 +336,13 @@ class Morpher:
         timings: dict = {}
         models = self._models_for(source, target, opts, progress, timings)
         result, mm = self._match_for(models, opts, progress, timings)
-        return _transition(models, result, mm, opts, progress, timings)
+        # The goals' fit reads the models, the correspondence and modes_fraction only: a change
+        # of the motion's options (damping, k, ...) re-solves from it.
+        key = (opts.modes_fraction,)
+        if key != self._fit_key:
+            self._fit, self._fit_key = None, key
+        morph, self._fit = _transition(models, result, mm, opts, progress, timings, self._fit)
+        return morph
 
 
 def match(source, target, progress: Progress = None, **options) -> Match:
@@ -371,13 +380,47 @@ def morph(source, target, progress: Progress = None, **options) -> Morph:
 
 
 def _transition(models: _Models, result: Match, mm: ModalMatch, opts: Options, progress: Progress,
-                timings: dict) -> Morph:
-    """The dynamics and the frames' metrics, from the models and their correspondence."""
+                timings: dict, fitted: Optional[tuple[GoalFit, float]] = None) -> tuple[Morph, tuple]:
+    """The dynamics and the frames' metrics, from the models and their correspondence; and the
+    goals' fit with the unmatched nodes' radius, ``fitted``, that a re-solve with the same
+    modes_fraction (and models and correspondence) may pass back (computed when None)."""
     _tick(progress, 0.75, "dynamics")
     t0 = time.perf_counter()
     S, T, f1 = models.source, models.target, models.frame1
-    goals, confidence, radius = _goals(models, result, mm, opts)
     body, modes, r = _body(models, opts)
+    if fitted is None:
+        fitted = _fit_goals(models, result, mm, opts, body)
+    fit, radius = fitted
+    sol = motion(body, fit, opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx,
+                 opts.cv, opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
+    frames = f1.undo(sol.frames)
+    if not np.all(np.isfinite(frames)):
+        raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
+    timings["dynamics"] = time.perf_counter() - t0
+    _tick(progress, 0.95, "metrics")
+    t0 = time.perf_counter()
+    metrics = frame_metrics(frames, S, T, _strain_energy(models, modes, r, sol, opts),
+                            target_cells=models.target_cells)
+    metrics.update(matched=result.n_matched, converged=sol.settling.converged)
+    timings["metrics"] = time.perf_counter() - t0
+    params = opts.to_dict()
+    params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
+                  nodes_used=models.plan.nodes, sigma=result.info["sigma"],
+                  target_sigma=result.info["target_sigma"],
+                  settling_time=sol.settling.time, time_unit="1/omega_1 (fundamental elastic mode)",
+                  **sol.info)
+    warn_folds(metrics)
+    _tick(progress, 1.0, "done")
+    return Morph(frames=frames, times=sol.times, match=result, targets=f1.undo(sol.goals),
+                 metrics=metrics, params=params, timings=timings), fitted
+
+
+def _fit_goals(models: _Models, result: Match, mm: ModalMatch, opts: Options,
+               body: Body) -> tuple[GoalFit, float]:
+    """The goals' fit (:func:`modalmorph.dynamics.transition.fit_goals`) and the unmatched
+    nodes' radius."""
+    S, T, f1 = models.source, models.target, models.frame1
+    goals, confidence, radius = _goals(models, result, mm, opts)
 
     # One locator of the target's cells for the goals and the metrics; closest points commute
     # with the normalising frame (a shift and a uniform scale).
@@ -391,29 +434,9 @@ def _transition(models: _Models, result: Match, mm: ModalMatch, opts: Options, p
     def fold_free(points: np.ndarray, weights: np.ndarray) -> np.ndarray:
         return f1.apply(fold_free_goals(S, T, f1.undo(points), weights, target_cells))
 
-    sol = solve(body, f1.apply(goals), confidence, on_target,
-                opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx, opts.cv,
-                opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None,
-                untangle=None if opts.refine == "none" else fold_free)
-    frames = f1.undo(sol.frames)
-    if not np.all(np.isfinite(frames)):
-        raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")
-    timings["dynamics"] = time.perf_counter() - t0
-    _tick(progress, 0.95, "metrics")
-    t0 = time.perf_counter()
-    metrics = frame_metrics(frames, S, T, _strain_energy(models, modes, r, sol, opts), target_cells=target_cells)
-    metrics.update(matched=result.n_matched, converged=sol.settling.converged)
-    timings["metrics"] = time.perf_counter() - t0
-    params = opts.to_dict()
-    params.update(retained_modes=r, model_modes=modes.count, radius=radius, scale_used=models.plan.path,
-                  nodes_used=models.plan.nodes, sigma=result.info["sigma"],
-                  target_sigma=result.info["target_sigma"],
-                  settling_time=sol.settling.time, time_unit="1/omega_1 (fundamental elastic mode)",
-                  **sol.info)
-    warn_folds(metrics)
-    _tick(progress, 1.0, "done")
-    return Morph(frames=frames, times=sol.times, match=result, targets=f1.undo(sol.goals),
-                 metrics=metrics, params=params, timings=timings)
+    fit = fit_goals(body, f1.apply(goals), confidence, on_target,
+                    untangle=None if opts.refine == "none" else fold_free)
+    return fit, radius
 
 
 def _goals(models: _Models, match: Match, mm: ModalMatch,

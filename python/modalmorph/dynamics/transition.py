@@ -124,6 +124,40 @@ def _fit(body: Body, goals: np.ndarray, weights: np.ndarray,
     return rigid, U, d, body.field(d)
 
 
+@dataclass(frozen=True)
+class GoalFit:
+    """The goals as the model follows them (steps 1 to 3 of the module docstring): all of a
+    transition that the motion's options (k, damping, dt, steps, frames, cx, cv, tol) do not
+    change, so a re-solve after one of those changed starts from it (:func:`motion`).
+
+    Attributes
+    ----------
+    rigid : RigidPart
+        The fitted rotation and translation.
+    deformation : (n_v, dim) array
+        The co-rotated deformation goal U of every vertex, normalised length.
+    modal : (r,) array
+        The modal target d.
+    residual : (n_v, dim) array
+        The residual vector e = U - (Phi d), normalised length.
+    residual_lambda : float
+        Its eigenvalue over omega_1^2 (:attr:`Body.residual_lambda`; the highest retained one
+        when e = 0).
+    goals : (n_v, dim) array
+        Where every vertex ends (after down-weighted goals were moved), normalised coordinates.
+    moved : int
+        Goals moved.
+    """
+
+    rigid: RigidPart
+    deformation: np.ndarray
+    modal: np.ndarray
+    residual: np.ndarray
+    residual_lambda: float
+    goals: np.ndarray
+    moved: int
+
+
 def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
           closest: Callable[[np.ndarray], np.ndarray], k: float, zeta: tuple[float, float],
           dt: float, steps: int, frames: int, cx: float, cv: float, limit: float,
@@ -160,6 +194,14 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
         saying how readily each yields (its confidence; the robust weight of a moved goal).
         Applied after the moved goals are placed, before the final fit.
     """
+    return motion(body, fit_goals(body, goals, confidence, closest, untangle), k, zeta, dt, steps,
+                  frames, cx, cv, limit, reduced)
+
+
+def fit_goals(body: Body, goals: np.ndarray, confidence: np.ndarray,
+              closest: Callable[[np.ndarray], np.ndarray],
+              untangle: Optional[Callable[[np.ndarray, np.ndarray], np.ndarray]] = None) -> GoalFit:
+    """Steps 1 to 3 of :func:`solve` (its parameters of the same names)."""
     V = body.vertices
     known = np.all(np.isfinite(goals), axis=1)
     w0 = np.where(known, confidence, 0.0)
@@ -185,8 +227,17 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
             target = target_solver(body.phi, weights[body.nodes], body.lam)
         rigid, U, d, fit = _fit(body, filled, weights, target)
     e = U - fit
-
     lam_e = float(body.residual_lambda(e)) if np.any(e) else float(body.lam.max())
+    return GoalFit(rigid=rigid, deformation=U, modal=d, residual=e, residual_lambda=lam_e,
+                   goals=filled, moved=int(np.count_nonzero(moved)))
+
+
+def motion(body: Body, fit: GoalFit, k: float, zeta: tuple[float, float], dt: float, steps: int,
+           frames: int, cx: float, cv: float, limit: float, reduced: bool = False) -> Transition:
+    """Steps 4 and 5 of :func:`solve` (its parameters of the same names): the transition to the
+    goals of ``fit``."""
+    V = body.vertices
+    rigid, U, d, e, lam_e = fit.rigid, fit.deformation, fit.modal, fit.residual, fit.residual_lambda
     lam = np.concatenate([[0.0], body.lam, [lam_e]])
     kappa = lam + k
     c = damping(lam, body.band, k, zeta)
@@ -205,11 +256,11 @@ def solve(body: Body, goals: np.ndarray, confidence: np.ndarray,
     x = xi[:, 1:-1] * d
     u = np.transpose(body.field(x.T), (2, 0, 1)) + xi[:, -1, None, None] * e
     shapes = rigid.place(xi[:, 0], V + u)
-    info = dict(onset_time=tau, goals_moved=int(np.count_nonzero(moved)),
+    info = dict(onset_time=tau, goals_moved=fit.moved,
                 residual_share=float(np.sum(e * e) / max(float(np.sum(U * U)), 1e-300)),
                 residual_lambda=lam_e, settling_bound=settling.bound,
                 rotation_deg=float(np.degrees(rigid.angle)))
-    return Transition(frames=shapes, times=times, goals=filled, modal=x, residual=xi[:, -1],
+    return Transition(frames=shapes, times=times, goals=fit.goals, modal=x, residual=xi[:, -1],
                       residual_vector=e, deformation=u, rigid=rigid, settling=settling, info=info)
 
 

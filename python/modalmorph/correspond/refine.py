@@ -11,6 +11,7 @@ radius, so lengths here are in units of a shape's RMS radius.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 from typing import Optional
 
@@ -218,7 +219,7 @@ def m_step_similarity(U: np.ndarray, P1: np.ndarray, PZ: np.ndarray,
     R = rotation_of(C if prior is None or prior[1] <= 0 else C + prior[1] * np.asarray(prior[0]))
     denom = float(P1 @ squared_lengths(a))
     scale = float(np.add.reduce(R * C, axis=None)) / denom if denom > 0 else 1.0
-    if not np.isfinite(scale) or scale <= 0:
+    if not math.isfinite(scale) or scale <= 0:
         scale = 1.0
     return Similarity(rotation=R, scale=scale, translation=mu_z - scale * mu_u @ R.T)
 
@@ -239,7 +240,7 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
     A = F.T @ (Phi * p1[:, :, None]).reshape(n1 * dim, r)
     b = F.T @ Pq.ravel()
     lhs = s * s * A
-    lhs.flat[::r + 1] += stiffness * sigma2 * n_p * lam
+    lhs.reshape(-1)[::r + 1] += stiffness * sigma2 * n_p * lam          # its diagonal, in place
     _, w, info = dposv(lhs, s * s * b, overwrite_a=1, overwrite_b=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"the modal system is not positive definite (posv info {info})")

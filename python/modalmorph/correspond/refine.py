@@ -169,9 +169,11 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
         e = (d * d).reshape(idx.shape) * (-0.5 / sigma2)
     watson = normals is not None and kappa > 0
     if watson:
-        # kappa |ny . nz| = |ny . (kappa nz)|: the factor on the n2 normals, not on the n2 x n1 products.
-        cos = (kappa * normals[1] @ normals[0].T if dense
-               else np.einsum("jkd,jd->jk", normals[0][idx], kappa * normals[1]))
+        # kappa |nz . ny| = |nz . (kappa ny)|: on the exact posterior the factor goes on the n1 source
+        # normals, not on the n2 x n1 products (exact for kappa a power of 2; the operands keep their
+        # layouts, so numpy picks the same product).
+        cos = (normals[1] @ (kappa * normals[0]).T if dense
+               else kappa * np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
         np.abs(cos, out=cos)
         e += cos
     # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a

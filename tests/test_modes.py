@@ -129,6 +129,26 @@ def test_lowest_modes_only_are_the_full_solve_s_lowest(element, surface_pair):
     assert models.modes1.count == kept                   # the source: every mode
 
 
+def test_modes_without_coefficients_are_the_same_and_the_reduced_path_keeps_them(surface_pair):
+    """``coefficients=False`` leaves the modes bit for bit and drops only the Gaussian and rigid
+    coefficients; the pipeline asks for them on the reduced path alone, which interpolates them."""
+    from modalmorph import pipeline
+    from modalmorph.options import make_options
+    X = frame_of(surface_pair.source.points).apply(surface_pair.source.points)
+    sigma = 3 * mean_spacing(X)
+    full, bare = gaussian_modes(X, sigma, MAT), gaussian_modes(X, sigma, MAT, coefficients=False)
+    for name in ("values", "vectors", "rigid_fraction", "rigid"):
+        assert np.array_equal(getattr(full, name), getattr(bare, name)), name
+    assert full.info == bare.info
+    assert bare.coefficients is None and bare.rigid_coefficients is None
+    assert full.coefficients.shape == (X.size, full.count)
+    S, T = surface_pair.source, surface_pair.target
+    dense = pipeline._build(S, T, make_options(), None, {})
+    assert dense.modes1.coefficients is None and dense.nodes1 is None
+    reduced = pipeline._build(S, T, make_options(scale="reduced", nodes=60), None, {})
+    assert reduced.nodes1 is not None and reduced.modes1.coefficients.shape == (3 * 60, reduced.modes1.count)
+
+
 @pytest.mark.parametrize("which", ["contour", "sunnybrook"])
 def test_literal_gaussian_element_has_no_rigid_mode(which, contour_pair):
     """Why the engine adds the rigid part: the element as published has no zero-energy mode

@@ -113,7 +113,8 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
     material = opts.material_value
     if opts.element == "sclaroff":
         check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
-        return gaussian_modes(X, sigma, material, count), None
+        # The Gaussian coefficients interpolate the modes off the nodes: the reduced path's need.
+        return gaussian_modes(X, sigma, material, count, coefficients=plan.nodes is not None), None
     if plan.modes is None:
         check_dense((X.shape[0],), X.shape[1], "axial")
     edges = bar_edges(Shape(X, shape.lines, shape.polys))

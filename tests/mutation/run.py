@@ -72,8 +72,8 @@ MUTANTS = (
            "h, tau, rank = _complement(np.concatenate([R_cm[a * m:(a + 1) * m].T @ T for a in range(dim)],",
            MODES),
     Mutant("null-space-reflected-back", "fem/modes.py",
-           'restricted = _reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:]',
-           'restricted = _reflect(h, tau, _reflect(h, tau, A, "T").T, "N")[rank:, rank:]', MODES),
+           'restricted = _reflect(h, tau, _reflect(h, tau, A.T, "T").T, "T")[rank:, rank:]',
+           'restricted = _reflect(h, tau, _reflect(h, tau, A.T, "T").T, "N")[rank:, rank:]', MODES),
     Mutant("projected-stiffness-diagonal-block-only", "fem/modes.py",
            "block = left[:, (b - a) * m:(b - a + 1) * m] @ T", "block = left[:, :m] @ T", MODES),
     Mutant("target-subset-without-rigid", "fem/modes.py",
@@ -88,8 +88,7 @@ MUTANTS = (
            BARS),
     # fem/rigid.py
     Mutant("rotation-field-not-skew", "fem/rigid.py",
-           "fields.append(np.column_stack([-c[:, 1], c[:, 0]]).ravel())",
-           "fields.append(np.column_stack([c[:, 1], c[:, 0]]).ravel())", BARS),
+           "B[:, p, dim + e] = -c[:, q]", "B[:, p, dim + e] = c[:, q]", BARS),
     # fem/axial.py
     Mutant("bar-stiffness-length", "fem/axial.py",
            "ke = (material.E * BAR_AREA / length)", "ke = (material.E * BAR_AREA * length)", BARS),

@@ -53,10 +53,10 @@ class Modes:
     info : dict
         Solver, basis size, zero-energy mode count.
     coefficients : (dim m, r) array or None
-        Sclaroff element only: the Gaussian part of every mode (component-major), so that
+        Sclaroff element only (when asked for, see :func:`gaussian_modes`): the Gaussian part of every mode (component-major), so that
         u(X) = r(X) + sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.fem.reduced`).
     rigid_coefficients : (3 or 6, r) array or None
-        Sclaroff element only: the rigid part r(X) of every mode over :func:`rigid_basis` about the
+        Sclaroff element only (with ``coefficients``): the rigid part r(X) of every mode over :func:`rigid_basis` about the
         nodes' centroid (non-zero for the rigid modes only).
     """
 
@@ -85,6 +85,15 @@ class Modes:
         return self.vectors[:, :, :r].reshape(n * dim, r)
 
 
+def rigid_share(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Euclidean share (r,) of each mode's nodal displacement (n, dim, r) lying in the span of the
+    orthonormal rigid fields q (n dim, 3 or 6), as :func:`rigid_fields` gives them."""
+    n, dim, r = vectors.shape
+    flat = vectors.reshape(n * dim, r)
+    norms = np.sum(flat ** 2, axis=0)
+    return np.sum((q.T @ flat) ** 2, axis=0) / np.where(norms > 0, norms, 1.0)
+
+
 def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rigid share of each mode and which modes count as rigid.
 
@@ -96,10 +105,7 @@ def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) 
     them, has no zero-energy mode at all: :func:`literal_gaussian_modes`.)
     """
     n, dim, r = vectors.shape
-    q = rigid_fields(points)
-    flat = vectors.reshape(n * dim, r)
-    norms = np.sum(flat ** 2, axis=0)
-    frac = np.sum((q.T @ flat) ** 2, axis=0) / np.where(norms > 0, norms, 1.0)
+    frac = rigid_share(rigid_fields(points), vectors)
     n_rigid = 3 if dim == 2 else 6
     rigid = np.zeros(r, dtype=bool)
     low = min(r, 2 * n_rigid)
@@ -159,7 +165,8 @@ def _basis_reduction(points: np.ndarray, sigma: float, material: Material) -> tu
     constrained eigenvalues moved by up to 1e-7 relative on the bench cases).
     """
     m, dim = points.shape
-    w, V = eigh(basis_mass(points, sigma, material))
+    # Ms is exactly symmetric: its transpose is a column-major view LAPACK may overwrite.
+    w, V = eigh(basis_mass(points, sigma, material).T, overwrite_a=True)
     keep = w > MASS_RCOND * w.max()
     T = V[:, keep] / np.sqrt(w[keep])
     r0 = T.shape[1]
@@ -216,9 +223,11 @@ def rigid_mass(points: np.ndarray, sigma: float, material: Material) -> float:
 
 
 def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
-                   count: int | None = None) -> Modes:
+                   count: int | None = None, coefficients: bool = True) -> Modes:
     """The lowest ``count`` modes (all when None; the rigid ones always, and at least one elastic
-    mode) of Sclaroff's element with exact rigid-body modes.
+    mode) of Sclaroff's element with exact rigid-body modes, with their Gaussian and rigid
+    coefficients (``Modes.coefficients``, ``Modes.rigid_coefficients``) unless ``coefficients``
+    is False (only the reduced path interpolates the modes off the nodes).
 
     A nodal displacement is split U = R a + U_e: its rigid part (translation and infinitesimal
     rotation about the nodes' centroid, R = :func:`rigid_basis`) and an elastic part with no rigid
@@ -252,7 +261,8 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
                                               axis=1))
     # Nul^T A Nul is the trailing block of Q^T A Q = Q^T (Q^T A)^T (A symmetric), and Nul Y = Q
     # [0; Y]: a few reflections instead of products with a dense Nul (eigh reads one triangle).
-    restricted = _reflect(h, tau, _reflect(h, tau, A, "T").T, "T")[rank:, rank:]
+    # A is exactly symmetric: A.T, its column-major view, reaches LAPACK without a transposing copy.
+    restricted = _reflect(h, tau, _reflect(h, tau, A.T, "T").T, "T")[rank:, rank:]
     n_r = R.shape[1]
     size = restricted.shape[0]
     wanted = size if count is None else int(min(max(count - n_r, 1), size))
@@ -261,27 +271,31 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
     values, Y = eigh(restricted, subset_by_index=None if wanted == size else [0, wanted - 1],
                      driver="evd" if wanted == size else "evr")
     values = zero_rounding(values)
-    Z = _reflect(h, tau, np.concatenate([np.zeros((rank, values.size)), Y]), "N")
-    coeffs = _per_component(T, Z).reshape(dim * m, -1)
+    padded = np.zeros((rank + Y.shape[0], values.size), order="F")     # [0; Y], column-major
+    padded[rank:] = Y
+    Z = _reflect(h, tau, padded, "N")
     elastic = _per_component(GT, Z).transpose(1, 0, 2)
     Q, tri = np.linalg.qr(R)
     mass = rigid_mass(points, sigma, material)
     rigid_vectors = (Q / np.sqrt(mass)).reshape(m, dim, n_r)
-    rigid_coeffs = np.zeros((n_r, n_r + values.size))
-    rigid_coeffs[:, :n_r] = solve_triangular(tri, np.eye(n_r)) / np.sqrt(mass)
     vectors = np.concatenate([rigid_vectors, elastic], axis=2)
     all_values = np.concatenate([np.zeros(n_r), values])
     if not (np.all(np.isfinite(all_values)) and np.all(np.isfinite(vectors))):
         raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
                               "(check for near-duplicate points or change sigma)")
-    frac, _ = classify_rigid(points, all_values, vectors)
+    frac = rigid_share(Q, vectors)                          # Q is rigid_fields(points)
     rigid = np.arange(all_values.size) < n_r
     info = dict(solver="dense eigh in the Gaussian basis, exact rigid modes", basis_size=m,
                 basis_kept=int(T.shape[1]), zero_energy_modes=n_r,
                 rigid_modes=list(range(n_r)))
-    return Modes(values=all_values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info,
-                 coefficients=np.concatenate([np.zeros((dim * m, n_r)), coeffs], axis=1),
-                 rigid_coefficients=rigid_coeffs)
+    modes = Modes(values=all_values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info)
+    if not coefficients:
+        return modes
+    coeffs = _per_component(T, Z).reshape(dim * m, -1)
+    rigid_coeffs = np.zeros((n_r, n_r + values.size))
+    rigid_coeffs[:, :n_r] = solve_triangular(tri, np.eye(n_r)) / np.sqrt(mass)
+    return replace(modes, coefficients=np.concatenate([np.zeros((dim * m, n_r)), coeffs], axis=1),
+                   rigid_coefficients=rigid_coeffs)
 
 
 def literal_gaussian_modes(points: np.ndarray, sigma: float, material: Material,
@@ -419,7 +433,10 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None, dense: bool 
     count = N if count is None else int(min(max(count, 1), N))
     if dense or N <= DENSE_DOF_LIMIT or count > N // 4:
         subset = None if count == N else [0, count - 1]
-        values, vecs = eigh(K.toarray(), M.toarray(), subset_by_index=subset)
+        # Column-major copies that LAPACK overwrites: no second, transposing copy of each
+        # (1.5-1.8 ms of a 15 ms solve at 300 rows).
+        values, vecs = eigh(K.toarray(order="F"), M.toarray(order="F"), subset_by_index=subset,
+                            overwrite_a=True, overwrite_b=True)
         solver = "dense eigh"
     elif n <= RITZ_NODE_LIMIT:
         values, vecs = _shift_invert(K, M, count)

@@ -10,13 +10,16 @@ def rigid_basis(points: np.ndarray, centre: np.ndarray) -> np.ndarray:
     the field of column w_e being e x (X - centre).  Same length unit as the points."""
     n, dim = points.shape
     c = points - centre
-    fields = [np.tile(np.eye(dim)[a], n) for a in range(dim)]
-    if dim == 2:
-        fields.append(np.column_stack([-c[:, 1], c[:, 0]]).ravel())
-    else:
-        for axis in np.eye(3):
-            fields.append(np.cross(axis, c).ravel())
-    return np.column_stack(fields)
+    # Rotation about axis e: e x c, whose components p, q (e, p, q cyclic) are -c_q and c_p: the
+    # values of np.cross, filled in without its general-purpose overhead.
+    turns = ((0, 1),) if dim == 2 else ((1, 2), (2, 0), (0, 1))
+    B = np.zeros((n, dim, dim + len(turns)))
+    for a in range(dim):
+        B[:, a, a] = 1.0
+    for e, (p, q) in enumerate(turns):
+        B[:, p, dim + e] = -c[:, q]
+        B[:, q, dim + e] = c[:, p]
+    return B.reshape(n * dim, -1)
 
 
 def rigid_fields(points: np.ndarray) -> np.ndarray:

@@ -377,47 +377,62 @@ class PairCells:
         # rounding.
         reach = (self.radius + np.sqrt(PAIR_MARGIN * extent2)).reshape(self.count, -1)
         slack = PLANE_SLACK * np.sqrt(extent2)
-        flat = self.count * self.cell_count
-        rows = max(1, PAIR_BLOCK // flat)
-        blocks = [slice(start, start + rows) for start in range(0, len(query), rows)]
+        c, flat = self.cell_count, self.count * self.cell_count
         # The blocks' arrays are reused: numpy allocates every temporary afresh, and one of more
         # than glibc's mmap threshold (128 KB by default) gets fresh pages whose first touch costs
         # several times the arithmetic on them.
-        squared = np.empty((rows, flat))
-        bound = np.empty((rows, self.count, self.cell_count))
-        inside = np.empty(bound.shape, dtype=bool)
-
-        def product(b: slice) -> np.ndarray:
-            """Squared centroid distances (b, F, c) of the block's queries, every shape's cells."""
+        step = max(1, PAIR_BLOCK // flat)                              # queries, first pass
+        rows = max(1, min(len(query), PAIR_BLOCK // c))                # queries, second pass
+        group = max(1, PAIR_BLOCK // (rows * c))                       # shapes, second pass
+        squared = np.empty(max(group * rows * c, step * flat))
+        inside = np.empty(group * rows * c, dtype=bool)
+        # Two passes (the product is cheaper than keeping it): the nearest centroids of blocks of
+        # queries, every shape's cells at once, whose cells are then evaluated at once; the pairs
+        # the centroid bound leaves open, by blocks of a few shapes' cells, put to the plane bound
+        # and those it leaves open evaluated, EVAL_BLOCK at a time (a bound taken with a best
+        # not yet lowered by pairs still waiting only lets more pass).
+        nearest = np.empty((len(query), self.count), dtype=np.int64)
+        for start in range(0, len(query), step):
+            b = slice(start, start + step)
             size = len(lifted[b])
-            return np.matmul(lifted[b], self.columns, out=squared[:size]).reshape(size, self.count, -1)
-
-        # Two passes over the blocks (the product is cheaper than keeping it): the nearest
-        # centroids, whose cells are then evaluated at once; the pairs the centroid bound leaves
-        # open, put to the plane bound and those it leaves open evaluated, EVAL_BLOCK at a time
-        # (a bound taken with a best not yet lowered by pairs still waiting only lets more pass).
-        nearest = np.concatenate([np.argmin(product(b), axis=2) for b in blocks])
-        nearest += np.arange(self.count) * self.cell_count             # (p, F) flat cells
+            sq = np.matmul(lifted[b], self.columns, out=squared[:size * flat].reshape(size, flat))
+            nearest[b] = np.argmin(sq.reshape(size, self.count, c), axis=2)
+        nearest += np.arange(self.count) * c                           # (p, F) flat cells
         best = self._distance(np.repeat(query, self.count, axis=0),
                               nearest.ravel()).reshape(len(query), self.count)
+        # The second pass's columns, shape by shape: |m|^2 - reach^2 for |m|^2, and one more row,
+        # 2 reach; with a query's lifted row and -u (u its best) they give |q - m|^2 - reach^2 -
+        # 2 u reach, at most u^2 where |q - m| <= u + reach (the centroid bound without a bound
+        # array per pair; its terms are of the size of the plain product's, so is its rounding,
+        # within the allowance).
+        bounded = np.concatenate([self.columns.reshape(-1, self.count, c).transpose(1, 0, 2),
+                                  2.0 * reach[:, None]], axis=1)       # (F, dim + 3, c)
+        bounded[:, -3] -= reach * reach
+        with_best = np.empty((group, rows, lifted.shape[1] + 1))
+        blocks = [(slice(f, f + group), slice(start, start + rows)) for f in range(0, self.count, group)
+                  for start in range(0, len(query), rows)]
 
-        def centroid_open(b: slice) -> tuple:
-            """(query, flat cell) pairs of the block within the centroid bound, (query,
-            shape)-major (flatnonzero: numpy's nonzero of a 3-d mask is ten times slower than
-            of a flat one)."""
-            sq = product(b)
-            limit = np.add(best[b, :, None], reach, out=bound[:len(sq)])
-            limit *= limit
-            qi, cell = np.divmod(np.flatnonzero(np.less_equal(sq, limit, out=inside[:len(sq)])), flat)
-            return qi + b.start, cell
+        def centroid_open(block: tuple) -> tuple:
+            """(query, flat cell) pairs of one block (shapes, queries) within the centroid bound,
+            shape-major, then query-major."""
+            fs, b = block
+            u = best[b, fs].T                                          # (g, s)
+            g, size = u.shape
+            with_best[:g, :size, :-1], with_best[:g, :size, -1] = lifted[b], -u
+            sq = np.matmul(with_best[:g, :size], bounded[fs],
+                           out=squared[:g * size * c].reshape(g, size, c))
+            open_ = np.less_equal(sq, (u * u)[:, :, None], out=inside[:g * size * c].reshape(g, size, c))
+            f, rest = np.divmod(np.flatnonzero(open_), size * c)
+            qi, cell = np.divmod(rest, c)
+            return qi + b.start, cell + (f + fs.start) * c
 
         by_axis = np.ascontiguousarray(query.T)
         plane_open = (self._plane_open(by_axis, qi, cell, best, nearest, slack)
                       for qi, cell in _batches(map(centroid_open, blocks), EVAL_BLOCK))
         flat_best = best.reshape(-1)
         for qi, key, cell in _batches(plane_open, EVAL_BLOCK):
-            # Pairs come (query, shape)-major: each run of one (query, shape) is reduced to its
-            # minimum.
+            # Each (query, shape)'s pairs come in one run (shape-major, then query-major), reduced
+            # to its minimum.
             q = np.take(query, qi, axis=0)
             dist = _gap_length(_cell_closest(q, self.sides, cell) - q)
             runs = np.flatnonzero(np.concatenate([[True], key[1:] != key[:-1]]))

@@ -5,8 +5,8 @@
 Cases: issue 10's dimpled limacon (32 -> 28 nodes, bent, contracted, turned 12 degrees), the
 synthetic contour and surface pairs, every embedded Sunnybrook slice pair at full resolution
 (16 pairs, 118-288 points) and, when DIR holds them, the CAP mean LV surfaces ED -> ES (GPL-2, read
-from where they are, default ``../shared/data/cap-lv-mean``).  Each with both elements, the dense
-and the reduced path (Sclaroff's element on a third of the vertices; the bar truss's lowest modes),
+from where they are: DIR, default ``$MODALMORPH_CAP_DATA`` or ``../shared/data/cap-lv-mean``; a note on
+stderr says when they are absent).  Each with both elements, the dense and the reduced path (Sclaroff's element on a third of the vertices; the bar truss's lowest modes),
 the default damping and the paper's (0.005, 0.03).  Columns: largest excursion from the straight
 path and overshoot past the end, final frame's mean and Hausdorff vertex-to-cell distance to the
 target (all over the target's bounding-box diagonal; tests/transition_quality.py), 2D
@@ -18,6 +18,7 @@ triangle).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from importlib import resources
@@ -58,6 +59,8 @@ def cases(data: Path):
         ed, es = data / f"merged_ED_{wall}.vtp", data / f"merged_ES_{wall}.vtp"
         if ed.is_file() and es.is_file():
             yield f"CAP LV {wall}", shape_from_polydata(read_polydata(ed)), shape_from_polydata(read_polydata(es))
+        else:
+            print(f"note: CAP LV {wall} skipped: {ed} or {es} is absent (--data DIR)", file=sys.stderr)
 
 
 def options(element: str, path: str, S: Shape) -> dict:
@@ -69,7 +72,8 @@ def options(element: str, path: str, S: Shape) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data" / "cap-lv-mean")
+    parser.add_argument("--data", type=Path, default=Path(os.environ.get(
+        "MODALMORPH_CAP_DATA", REPO.parent / "shared" / "data" / "cap-lv-mean")))
     parser.add_argument("--only", default="", help="run the cases whose name contains this text")
     args = parser.parse_args()
     print("| case | nodes | element | path | damping | excursion | overshoot | final mean | final Hausdorff "

@@ -3,17 +3,17 @@
     python bench/bench_transitions.py [--data DIR] [--only TEXT]
 
 Cases: issue 10's dimpled limacon (32 -> 28 nodes, bent, contracted, turned 12 degrees), the
-synthetic contour and surface pairs, every embedded Sunnybrook slice pair at full resolution
-(16 pairs, 118-288 points) and, when DIR holds them, the CAP mean LV surfaces ED -> ES (GPL-2, read
-from where they are: DIR, default ``$MODALMORPH_CAP_DATA`` or ``../shared/data/cap-lv-mean``; a note on
+synthetic contour and surface pairs, every embedded Sunnybrook slice pair at full resolution (16
+pairs, 118-288 points) and, when DIR holds them, the CAP mean LV surfaces ED -> ES (GPL-2, read from
+where they are: DIR, default ``$MODALMORPH_CAP_DATA`` or ``../shared/data/cap-lv-mean``; a note on
 stderr says when they are absent).  Each with both elements, the dense and the reduced path
-(Sclaroff's element on a third of the vertices; the bar truss's lowest modes), the default damping and the paper's (0.005, 0.03).  Columns: largest excursion from the straight
-path and overshoot past the end, final frame's mean and Hausdorff vertex-to-cell distance to the
-target (all over the target's bounding-box diagonal; tests/transition_quality.py), 2D
-self-intersections / 3D flipped triangles (largest over the frames), goals moved by the robust
-weights, settling time (1/omega_1) and whether the stop test held, seconds, and the bounds failed
-(excursion 10 %, overshoot 5 %, final mean 1 %, Hausdorff 3 %, no self-intersection, no flipped
-triangle).
+(Sclaroff's element on a third of the vertices; the bar truss's lowest modes), the default damping
+and the paper's (0.005, 0.03).  Columns: largest excursion from the straight path and overshoot past
+the end, final frame's mean and Hausdorff vertex-to-cell distance to the target (all over the
+target's bounding-box diagonal; tests/transition_quality.py), 2D self-intersections / 3D flipped
+triangles (largest over the frames), goals moved by the robust weights, settling time (1/omega_1)
+and whether the stop test held, seconds, and the bounds failed (excursion 10 %, overshoot 5 %, final
+mean 1 %, Hausdorff 3 %, no self-intersection, no flipped triangle).
 """
 from __future__ import annotations
 

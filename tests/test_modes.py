@@ -8,7 +8,9 @@ from scipy.linalg import eigh, null_space
 
 import modalmorph as mm
 from modalmorph.fem.gaussian import nodal_matrices
-from modalmorph.fem.modes import _complement, _reflect, gaussian_modes, literal_gaussian_modes, zero_rounding
+from modalmorph.fem import modes as fem_modes
+from modalmorph.fem.modes import (_complement, _reflect, gaussian_modes, literal_gaussian_modes, lowest_eigh,
+                                   zero_rounding)
 from modalmorph.fem.rigid import rigid_basis, rigid_fields
 from modalmorph.geometry import frame_of, mean_spacing
 from modalmorph.materials import Material
@@ -48,6 +50,56 @@ def test_gaussian_elastic_modes_solve_the_nodal_problem_without_rigid_part(dim):
     residual = K @ phi - M @ phi * modes.values[n_r:]
     np.testing.assert_allclose(P.T @ residual, 0.0, atol=1e-6 * np.abs(K).max())
     assert np.all(np.diff(modes.values) >= 0)
+
+
+def _projector(V):
+    q = np.linalg.qr(V)[0]
+    return q @ q.T
+
+
+@pytest.mark.parametrize("case", ["random", "degenerate", "split"])
+def test_lowest_eigh_is_eigh_s_lowest_subset(case):
+    """lowest_eigh's eigenpairs are eigh's lowest: eigenvalues to rounding, orthonormal vectors,
+    the same eigenspaces (a degenerate cluster, also one shared by the two blocks of a matrix that
+    splits, which its tridiagonal does at an exactly zero off-diagonal entry)."""
+    rng = np.random.default_rng(7)
+    n, count = 60, 12
+    if case == "random":
+        A = rng.standard_normal((n, n))
+        A = A + A.T
+        spaces = [slice(k, k + 1) for k in range(count)]
+    else:
+        values = np.concatenate([[1.0, 2.0, 2.0, 2.0, 3.0], np.linspace(4.0, 9.0, n - 5)])
+        if case == "degenerate":
+            Q = np.linalg.qr(rng.standard_normal((n, n)))[0]
+            A = (Q * values) @ Q.T
+        else:                          # two blocks, each with the eigenvalue 2: a shared cluster
+            half = n // 2
+            A = np.zeros((n, n))
+            for block, vals in ((slice(0, half), values[0::2]), (slice(half, n), values[1::2])):
+                Q = np.linalg.qr(rng.standard_normal((half, half)))[0]
+                A[block, block] = (Q * vals) @ Q.T
+        spaces = [slice(0, 1), slice(1, 4), slice(4, 5)]
+    A = (A + A.T) / 2.0
+    w, V = lowest_eigh(A, count)
+    w0, V0 = eigh(A, subset_by_index=[0, count - 1])
+    np.testing.assert_allclose(w, w0, rtol=1e-12, atol=1e-12 * np.abs(w0).max())
+    np.testing.assert_allclose(V.T @ V, np.eye(count), atol=1e-12)
+    np.testing.assert_allclose(A @ V, V * w, atol=1e-11 * np.abs(A).max())
+    for space in spaces:
+        np.testing.assert_allclose(_projector(V[:, space]), _projector(V0[:, space]), atol=1e-10)
+
+
+def test_lowest_eigh_falls_back_on_eigh_when_inverse_iteration_fails(monkeypatch):
+    """A failure LAPACK reports (stein's info > 0: a vector that did not converge) gives eigh's
+    result, not the unconverged vectors."""
+    rng = np.random.default_rng(3)
+    A = rng.standard_normal((30, 30))
+    A = A + A.T
+    monkeypatch.setattr(fem_modes, "dstein", lambda d, e, w, block, split: (np.zeros((30, w.size)), 1))
+    w, V = lowest_eigh(A, 5)
+    w0, V0 = eigh(A, subset_by_index=[0, 4])
+    assert np.array_equal(w, w0) and np.array_equal(V, V0)
 
 
 @pytest.mark.parametrize("rows", [6, 5])

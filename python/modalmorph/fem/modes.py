@@ -53,11 +53,12 @@ class Modes:
     info : dict
         Solver, basis size, zero-energy mode count.
     coefficients : (dim m, r) array or None
-        Sclaroff element only (when asked for, see :func:`gaussian_modes`): the Gaussian part of every mode (component-major), so that
-        u(X) = r(X) + sum_k c_k g_k(X) interpolates it anywhere (see :mod:`modalmorph.fem.reduced`).
+        Sclaroff element only (when asked for, see :func:`gaussian_modes`): the Gaussian part of
+        every mode (component-major), so that u(X) = r(X) + sum_k c_k g_k(X) interpolates it
+        anywhere (see :mod:`modalmorph.fem.reduced`).
     rigid_coefficients : (3 or 6, r) array or None
-        Sclaroff element only (with ``coefficients``): the rigid part r(X) of every mode over :func:`rigid_basis` about the
-        nodes' centroid (non-zero for the rigid modes only).
+        Sclaroff element only (with ``coefficients``): the rigid part r(X) of every mode over
+        :func:`rigid_basis` about the nodes' centroid (non-zero for the rigid modes only).
     """
 
     values: np.ndarray

@@ -322,12 +322,7 @@ class PairCells:
     rounding (:data:`PAIR_MARGIN`), the second is taken on the exact differences, so the tests
     can only let a few more pairs through.
 
-    Parameters
-    ----------
-    points : (F, n, dim) float array
-        Vertices of F shapes of one topology.
-    cells : (c, 2|3) int array
-        Their segments or triangles (``kind``, see :func:`cells_of`).
+    ``points``, ``cells`` and ``kind`` are those of :func:`small_cell_distances`.
     """
 
     def __init__(self, points: np.ndarray, cells: np.ndarray, kind: str) -> None:

@@ -93,3 +93,22 @@ def test_a_failed_stage_is_not_kept(contour_pair):
     with pytest.raises(mm.ModalMorphError):
         morpher.morph(S, T.points[:3])
     _same(morpher.morph(S, T), mm.morph(S, T))
+
+
+def test_a_confidence_threshold_reuses_the_correspondence(contour_pair):
+    """A dragged MinConfidence re-applies the threshold: no model, match or goals' fit solved
+    again, and each step equals a fresh morph (the frames do not depend on it, the matches do)."""
+    S, T = contour_pair.source, contour_pair.target
+    morpher = mm.Morpher()
+    first = morpher.morph(S, T)
+    cuts = np.quantile(first.match.confidence, [0.25, 0.75])
+    for cut in (*cuts, 0.0):
+        again = morpher.morph(S, T, min_confidence=float(cut))
+        assert set(again.timings) == {"matching", "dynamics", "metrics"}
+        fresh = mm.morph(S, T, min_confidence=float(cut))
+        _same(again, fresh)
+        np.testing.assert_array_equal(again.match.target_index < 0, first.match.confidence < cut)
+        np.testing.assert_array_equal(again.match.rotation, fresh.match.rotation)
+        assert again.metrics["matched"] == fresh.metrics["matched"]
+    # Matched positions and confidences never depend on the threshold.
+    np.testing.assert_array_equal(again.match.confidence, first.match.confidence)

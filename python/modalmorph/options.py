@@ -268,15 +268,19 @@ def _one_of(name: str, v, choices: tuple) -> None:
 
 DEFAULTS = Options()
 
-#: The options each stage reads, by stage (the names of ``Morph.timings``):
+#: The options each stage reads, by stage (the names of ``Morph.timings``; "confidence" is timed
+#: with "matching"):
 #: :class:`modalmorph.pipeline.Morpher` re-solves only the stages whose options or shapes changed.
 #: "model" builds both models and their modes (``match_modes`` is its option: the target's modes
 #: are needed up to those the matching compares), "matching" the correspondence (modal matching,
-#: refinement, the paper's unmatched-node rule), "dynamics" the transition and its frames.
+#: refinement, the paper's unmatched-node rule), "confidence" the threshold that undoes the least
+#: confident matches (cheap: a dragged threshold does not solve the matching again), "dynamics"
+#: the transition and its frames.
 STAGE_OPTIONS = {
     "model": ("element", "sigma", "sigma_factor", "material", "E", "nu", "rho", "mass", "dim",
               "scale", "nodes", "match_modes"),
-    "matching": ("assignment", "max_affinity", "radius", "refine", "min_confidence"),
+    "matching": ("assignment", "max_affinity", "radius", "refine"),
+    "confidence": ("min_confidence",),
     "dynamics": ("modes_fraction", "damping", "k", "cx", "cv", "dt", "steps", "frames", "tol"),
 }
 

@@ -19,7 +19,7 @@ from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
-from .geometry import Frame, Similarity, bbox_diagonal, fit_similarity, frame_of, mean_spacing
+from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
 from .options import Options, make_options, stage_key
@@ -244,13 +244,43 @@ def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
     vm = refined_vertices(S, T, models.frame1, models.modes1, match.target_index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          opts.min_confidence, match.info.get("modal_objective"))
-    kept = vm.target_index >= 0
-    sim = (fit_similarity(S.points[kept], vm.positions[kept]) if np.count_nonzero(kept) > S.dim
-           else Similarity(match.rotation, match.scale, match.translation))
+                          match.info.get("modal_objective"))
+    sim = fit_similarity(S.points, vm.positions)
     return replace(match, target_index=vm.target_index, rotation=sim.rotation, scale=sim.scale,
                    translation=sim.translation, positions=vm.positions, confidence=vm.confidence,
                    info=dict(match.info, refine=vm.info))
+
+
+def confident(match: Match, source_points: np.ndarray, min_confidence: float) -> Match:
+    """``match`` with the matches below ``min_confidence`` undone (target index -1).
+
+    Parameters
+    ----------
+    match : Match
+        A refined match (every vertex matched) or the paper's (``refine='none'``: confidence 1
+        where matched, 0 elsewhere, so no threshold in [0, 1] changes it).
+    source_points : (n1, dim) array
+        The source's vertices, input unit.
+    min_confidence : float
+        The threshold, 0-1; 0 keeps every match.
+
+    Returns
+    -------
+    Match
+        The same positions and confidences; its similarity refitted to the matches kept (kept as
+        it was when at most ``dim`` of them are left).  Cheap, so a threshold dragged in a front
+        end re-applies it without solving the matching again (:class:`Morpher`).
+    """
+    undone = match.confidence < min_confidence
+    if not np.any(undone & (match.target_index >= 0)):
+        return match
+    target_index = np.where(undone, -1, match.target_index)
+    kept = target_index >= 0
+    if np.count_nonzero(kept) <= source_points.shape[1]:
+        return replace(match, target_index=target_index)
+    sim = fit_similarity(source_points[kept], match.positions[kept])
+    return replace(match, target_index=target_index, rotation=sim.rotation, scale=sim.scale,
+                   translation=sim.translation)
 
 
 def _mode_info(modes: Modes) -> dict:
@@ -282,12 +312,14 @@ class Morpher:
     An interactive front end (a ParaView filter whose property is dragged, a Slicer panel) keeps
     one Morpher: when only dynamics options change (``damping``, ``k``, ``frames``, ...) the
     models, their modes and the correspondence of the previous call are reused (and, unless
-    ``modes_fraction`` changed, the goals' fit, :class:`modalmorph.dynamics.transition.GoalFit`),
-    and when only matching options change the models are.  A stage is reused only if both shapes
-    are equal to the previous ones (points and cells compared exactly, so a shape edited in place
-    is seen) and so are the options it and the stages before it read
-    (:data:`modalmorph.options.STAGE_OPTIONS`).  The results are those of a fresh :func:`morph`:
-    every stage is deterministic.  The stages reused are absent from the result's ``timings``.
+    ``modes_fraction`` changed, the goals' fit, :class:`modalmorph.dynamics.transition.GoalFit`);
+    when only ``min_confidence`` changes, the correspondence and the goals' fit are (the threshold
+    is re-applied, :func:`confident`); and when only matching options change, the models are.  A
+    stage is reused only if both shapes are equal to the previous ones (points and cells compared
+    exactly, so a shape edited in place is seen) and so are the options it and the stages before
+    it read (:data:`modalmorph.options.STAGE_OPTIONS`).  The results are those of a fresh
+    :func:`morph`: every stage is deterministic.  The stages reused are absent from the result's
+    ``timings``.
     """
 
     def __init__(self) -> None:
@@ -296,6 +328,7 @@ class Morpher:
         self._models: Optional[_Models] = None
         self._match_key: Optional[tuple] = None
         self._match: Optional[tuple[Match, ModalMatch]] = None
+        self._confident: Optional[tuple[float, Match, ModalMatch]] = None
         self._fit_key: Optional[tuple] = None
         self._fit: Optional[tuple[GoalFit, float]] = None
 
@@ -307,7 +340,8 @@ class Morpher:
         same = (self._models is not None and key == self._model_key
                 and _same_shape(S, self._shapes[0]) and _same_shape(T, self._shapes[1]))
         if not same:
-            self._models = self._match = self._fit = None   # freed before the new models are built
+            # Freed before the new models are built.
+            self._models = self._match = self._confident = self._fit = None
             models = _build(S, T, opts, progress, timings)
             self._shapes, self._model_key, self._models = (S, T), key, models
             timings["model"] += prepared
@@ -317,9 +351,17 @@ class Morpher:
                    timings: dict) -> tuple[Match, ModalMatch]:
         key = stage_key(opts, "matching")
         if self._match is None or key != self._match_key:
-            self._match = self._fit = None
+            self._match = self._confident = self._fit = None
             self._match, self._match_key = _match(models, opts, progress, timings), key
-        return self._match
+        # The threshold changes neither the matched positions nor their confidences, so the
+        # goals' fit stays.
+        if self._confident is None or opts.min_confidence != self._confident[0]:
+            t0 = time.perf_counter()
+            result, mm = self._match
+            self._confident = (opts.min_confidence,
+                               confident(result, models.source.points, opts.min_confidence), mm)
+            timings["matching"] = timings.get("matching", 0.0) + time.perf_counter() - t0
+        return self._confident[1:]
 
     def match(self, source, target, progress: Progress = None, **options) -> Match:
         """:func:`match`, reusing the models of the previous call when they still apply."""

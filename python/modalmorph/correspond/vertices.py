@@ -39,7 +39,8 @@ class VertexMatch:
     Attributes
     ----------
     target_index : (n1,) int array
-        Target vertex nearest each matched position; -1 below the confidence threshold.
+        Target vertex nearest each matched position (every vertex: the confidence threshold is
+        applied by the pipeline, :func:`modalmorph.pipeline.confident`).
     positions : (n1, dim) array
         The corresponding point on the target's cells (segments or triangles; vertices without):
         the registered vertex's closest point, reordered where those would fold
@@ -58,7 +59,7 @@ class VertexMatch:
 
 def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                      node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
-                     sigma: Optional[float] = None, min_confidence: float = 0.0,
+                     sigma: Optional[float] = None,
                      modal_objective: Optional[float] = None) -> VertexMatch:
     """Refine the modal matching of ``source`` to ``target`` and match every source vertex.
 
@@ -77,8 +78,6 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         (every vertex is a node).
     sigma : float or None
         The Gaussian width of the reduced Sclaroff model, normalised units.
-    min_confidence : float
-        Matches below this confidence get target index -1.
     modal_objective : float or None
         The modal matching's objective (mean over source nodes of the affinity to their modal
         partner).  Above :data:`INFORMATIVE_OBJECTIVE` the registration starts from the given
@@ -105,7 +104,6 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     positions = frame2.undo(fold_free_goals(Shape(V1, source.lines, source.polys), normalised,
                                             close.points, confidence, cells))
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
-    target_index[confidence < min_confidence] = -1
     info = dict(method="modal-cpd", iterations=reg.iterations,
                 start="modal matches" if informative else "given orientation (modal matches uninformative)",
                 sigma=float(np.sqrt(reg.sigma2)) * frame2.scale, deformation_modes=int(lam.size))

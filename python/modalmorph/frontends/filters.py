@@ -118,7 +118,7 @@ PROPERTIES = (
 )
 
 #: The options that matter to matching alone (the match filter's properties).
-MATCH_OPTIONS = STAGE_OPTIONS["model"] + STAGE_OPTIONS["matching"]
+MATCH_OPTIONS = STAGE_OPTIONS["model"] + STAGE_OPTIONS["matching"] + STAGE_OPTIONS["confidence"]
 
 
 def _accessors(prop: Property) -> tuple[Callable, Callable]:

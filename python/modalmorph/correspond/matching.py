@@ -53,8 +53,8 @@ MAX_ITERATIONS = 12
 #: Alternations each turned start runs before the turned starts are compared; only the one with
 #: the lowest objective then resumes to convergence.  The ranking after two alternations is the
 #: final one where it matters: on the nine small bench cases, both elements, the same start won
-#: with the same matches as when every start ran to convergence, at 21 instead of 54 assignments
-#: on the 120-node CAP pair and 35 instead of 80 with bars (see ``docs/correspondence.md``).
+#: with the same matches as when every start ran to convergence, at 14 instead of 54 assignments
+#: on the 120-node CAP pair and 28 instead of 80 with bars (see ``docs/correspondence.md``).
 SCREEN_ITERATIONS = 2
 
 
@@ -248,29 +248,31 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
 
 
 def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
-              fit_last=True, tree=None):
+              assign_last=True, tree=None):
     """Alternate correspondences and alignment from a start rotation;
-    (Z, rows, cols, rotation, iterations, block maps).  ``resume``: what an earlier call returned
-    when it stopped at its ``iterations``; the run continues exactly where it stopped (its rotation
-    and maps, its last assignment as the one a repeat ends on), up to ``iterations`` in all.
-    ``fit_last`` False: a run stopped at ``iterations`` returns None for the rotation and maps
-    instead of fitting them to its last assignment (a screened start that may never resume); a
-    resume fits them first, as the stopped run would have.  ``tree``: a cKDTree of X1 for the
-    start's nearest points (built when None; the starts of one matching share one)."""
+    (Z, rows, cols, rotation, iterations, block maps).  ``assign_last`` False: a run that reaches
+    its ``iterations``-th alternation returns as soon as that alternation's Z is formed, before
+    its assignment (a screened start, ranked by Z, that may never resume): rows and cols are then
+    the previous alternation's pairs (None after none) and the rotation and maps those Z was
+    formed with.  ``resume``: what such a run returned; the run continues exactly where it
+    stopped (that Z's assignment first), up to ``iterations`` in all.  ``tree``: a cKDTree of X1
+    for the start's nearest points (built when None; the starts of one matching share one)."""
     dim = X1.shape[1]
     if resume is None:
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
         _, i0 = (cKDTree(X1) if tree is None else tree).query(X2 @ rotation)
         j0 = np.arange(X2.shape[0])
         maps = fit_block_maps(F1, np.matmul(rotation.T, F2), i0, j0, runs)
-        previous, done = None, 0
+        Z = rows = cols = previous = None
+        first = 1
     else:
-        _, rows, cols, rotation, done, maps = resume
-        previous = (rows.tobytes(), cols.tobytes())
-        if rotation is None:
-            rotation, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
-    for iteration in range(done + 1, iterations + 1):
-        Z = affinity(F1, aligned(F2, rotation, maps, runs))
+        Z, rows, cols, rotation, first, maps = resume
+        previous = None if rows is None else (rows.tobytes(), cols.tobytes())
+    for iteration in range(first, iterations + 1):
+        if Z is None:
+            Z = affinity(F1, aligned(F2, rotation, maps, runs))
+        if iteration == iterations and not assign_last:
+            break
         rows, cols = assign(Z, rule)
         keep = reliable(Z[rows, cols], max_affinity)
         rows, cols = rows[keep], cols[keep]
@@ -278,10 +280,9 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
         if key == previous or rows.size < dim + 1:
             break
         previous = key
-        if iteration == iterations and not fit_last:
-            rotation = maps = None
-            break
         rotation, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
+        if iteration < iterations:
+            Z = None
     return Z, rows, cols, rotation, iteration, maps
 
 
@@ -295,7 +296,8 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     """The alternation from the shapes' own orientation, unless the best run from a turned start
     (:func:`start_rotations`) has an objective (mean row minimum of Z) lower by more than
     :data:`ORIENTATION_MARGIN`.  The turned starts run :data:`SCREEN_ITERATIONS` alternations
-    each (without the alignment of their last assignment, which only a resumed run uses); the one
+    each, the last one's Z (their objective) without its assignment, which only a resumed run
+    uses (one Hungarian per turned start saved); the one
     with the lowest objective then resumes, exactly as if it had not been stopped, up to
     :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
     ``orientation`` (which start won, both objectives)."""
@@ -306,7 +308,7 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     best, best_score, best_start = given, np.inf, 0
     for number, start in enumerate(starts[1:], 1):
         run = alternate(X1, X2, F1, F2, runs, start, rule, max_affinity, SCREEN_ITERATIONS,
-                        fit_last=False, tree=tree)
+                        assign_last=False, tree=tree)
         score = _objective(run[0])
         if score < best_score:
             best, best_score, best_start = run, score, number

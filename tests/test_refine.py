@@ -68,6 +68,37 @@ def test_normals_weight_the_posterior_by_the_watson_factor():
     assert not np.allclose(plain[0], P.sum(axis=0), rtol=1e-6)
 
 
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("block", [1, 37, 600, 10 ** 9])
+def test_exact_posterior_by_blocks_is_the_whole_array_computation(monkeypatch, dim, block):
+    """The exact posterior formed by blocks of target rows (refine.POSTERIOR_BLOCK entries: two
+    rows and a last one joined to them, 15 rows and a remainder, one block) is the whole-array
+    computation written out with the same operations, bit for bit, with and without normals."""
+    rng = np.random.default_rng(dim)
+    Y, Z = rng.normal(size=(40, dim)), rng.normal(size=(33, dim))
+    Z[0] += 30.0                                         # a row the outlier term explains
+    NY, NZ = (v / np.linalg.norm(v, axis=1, keepdims=True) for v in (rng.normal(size=(40, dim)),
+                                                                      rng.normal(size=(33, dim))))
+    from scipy.spatial.distance import cdist
+    monkeypatch.setattr(refine, "POSTERIOR_BLOCK", block)
+    for normals, kappa in ((None, 0.0), ((NY, NZ), 2.0)):
+        e = cdist(Z, Y, "sqeuclidean")
+        e *= -0.5 / 0.05
+        if normals is not None:
+            cos = NZ @ (kappa * NY).T
+            np.abs(cos, out=cos)
+            e += cos
+        top = np.maximum.reduce(e, axis=1)
+        e -= top[:, None]
+        g = np.zeros(e.shape)
+        np.exp(e, out=g, where=e >= refine.EXP_CUTOFF)
+        c = refine.outlier_constant(0.05, dim, 40, 33, 0.1)
+        r = 1.0 / (np.add.reduce(g, axis=1) + np.exp(np.minimum(np.log(c) + kappa - top, 700.0)))
+        sums = g.T @ np.column_stack([r, Z * r[:, None]])
+        P1, PZ, _, _ = refine.e_step(Y, Z, 0.05, 0.1, None, normals, kappa)
+        assert np.array_equal(P1, sums[:, 0]) and np.array_equal(PZ, sums[:, 1:])
+
+
 def test_vertex_normals_are_unsigned_and_normal_to_the_shape():
     """A circle's normals are radial and a sphere's too (up to sign), whichever way each cell is
     oriented; a point list without cells has none."""

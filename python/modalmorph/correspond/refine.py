@@ -131,14 +131,57 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
 EXP_CUTOFF = -50.0
 
 
-def _exp(x: np.ndarray) -> np.ndarray:
-    """np.exp(x) where x >= :data:`EXP_CUTOFF`, 0 elsewhere (the same shape).  The ufunc's mask
-    (``where``) skips the rest in place, without gathering and scattering the live entries (CAP
-    endocardium 120 -> 107 late in the EM: 0.030 ms a call against 0.046 ms;
-    bench/bench_matching.py)."""
-    out = np.zeros(x.shape)
+#: Entries of the exact posterior's exponents formed at once (a block of target rows): 128 KB
+#: arrays stay in the cache through the block's passes (distance, Watson factor, shift,
+#: exponential, row sums) instead of each pass streaming the whole n2 x n1 array through memory.
+POSTERIOR_BLOCK = 16384
+
+
+def _exp(x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:
+    """np.exp(x) where x >= :data:`EXP_CUTOFF`, 0 elsewhere (the same shape), into ``out`` (an
+    array of x's shape, overwritten; a new one when None).  The ufunc's mask (``where``) skips the
+    rest in place, without gathering and scattering the live entries (CAP endocardium 120 -> 107
+    late in the EM: 0.030 ms a call against 0.046 ms; bench/bench_matching.py)."""
+    if out is None:
+        out = np.zeros(x.shape)
+    else:
+        out.fill(0.0)
     np.exp(x, out=out, where=x >= EXP_CUTOFF)
     return out
+
+
+def _dense_gaussians(Y: np.ndarray, Z: np.ndarray, scale: float,
+                     normals: Optional[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
+    """The exact posterior's Gaussians g (n2, n1), each row shifted by its largest exponent, the
+    shifts top (n2,) and the row sums (n2,) (see :func:`e_step`), formed by blocks of target rows
+    (:data:`POSTERIOR_BLOCK` entries).
+
+    ``scale`` is -1 / (2 sigma^2); ``normals`` = (kappa NY (n1, dim), NZ (n2, dim)), the source
+    normals already scaled by the Watson concentration, or None.  Every entry gets the arithmetic
+    of the whole-array passes (the same distance, product and exponential of the same operands),
+    so the result does not depend on the block size.  A block has two rows or more (unless Z has
+    one): numpy takes the Watson product of a single row as a matrix-vector product, whose
+    rounding differs from the matrix product's.
+    """
+    n1, n2 = Y.shape[0], Z.shape[0]
+    g, top, total = np.empty((n2, n1)), np.empty(n2), np.empty(n2)
+    turned = None if normals is None else normals[0].T
+    bounds = list(range(0, n2, max(2, POSTERIOR_BLOCK // max(n1, 1)))) + [n2]
+    if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
+        del bounds[-2]                                   # the last row joins the block before it
+    for start, stop in zip(bounds[:-1], bounds[1:]):
+        block = slice(start, stop)
+        e = cdist(Z[block], Y, "sqeuclidean")
+        e *= scale
+        if turned is not None:
+            cos = normals[1][block] @ turned
+            np.abs(cos, out=cos)
+            e += cos
+        shift = np.maximum.reduce(e, axis=1)
+        e -= shift[:, None]
+        top[block] = shift
+        total[block] = np.add.reduce(_exp(e, g[block]), axis=1)
+    return g, top, total
 
 
 def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],
@@ -158,34 +201,33 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
     """
     n1, dim = Y.shape
     dense = k is None or k >= n1
+    watson = normals is not None and kappa > 0
     # e_ij = -|z_j - y_i|^2 / (2 sigma^2) + kappa |ny_i . nz_j|: the log of each Gaussian times its
     # Watson factor, but for the factor's constant exp(-kappa), which goes onto the outlier term.
+    # Each row is shifted by its largest exponent for the sums, then the shift is undone in the
+    # outlier term, so a tiny sigma^2 cannot underflow every Gaussian of a row to zero.
     if dense:
-        e = cdist(Z, Y, "sqeuclidean")
-        e *= -0.5 / sigma2
+        # kappa |nz . ny| = |nz . (kappa ny)|: on the exact posterior the factor goes on the n1 source
+        # normals, not on the n2 x n1 products (exact for kappa a power of 2; the operands keep their
+        # layouts, so numpy picks the same product).
+        g, top, total = _dense_gaussians(Y, Z, -0.5 / sigma2,
+                                         (kappa * normals[0], normals[1]) if watson else None)
     else:
         d, idx = cKDTree(Y).query(Z, k=int(k), workers=query_workers(len(Z)))
         idx = idx.reshape(Z.shape[0], -1)
         e = (d * d).reshape(idx.shape) * (-0.5 / sigma2)
-    watson = normals is not None and kappa > 0
-    if watson:
-        # kappa |nz . ny| = |nz . (kappa ny)|: on the exact posterior the factor goes on the n1 source
-        # normals, not on the n2 x n1 products (exact for kappa a power of 2; the operands keep their
-        # layouts, so numpy picks the same product).
-        cos = (normals[1] @ (kappa * normals[0]).T if dense
-               else kappa * np.einsum("jkd,jd->jk", normals[0][idx], normals[1]))
-        np.abs(cos, out=cos)
-        e += cos
-    # Shift by each row's largest exponent for the sums, then undo it in the outlier term, so a
-    # tiny sigma^2 cannot underflow every Gaussian of a row to zero.
-    top = np.maximum.reduce(e, axis=1)
-    e -= top[:, None]
-    g = _exp(e)
+        if watson:
+            cos = kappa * np.einsum("jkd,jd->jk", normals[0][idx], normals[1])
+            np.abs(cos, out=cos)
+            e += cos
+        top = np.maximum.reduce(e, axis=1)
+        e -= top[:, None]
+        g = _exp(e)
+        total = np.add.reduce(g, axis=1)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     # c exp(kappa - top), capped where the outlier alone explains the row (exp would overflow).
     uniform = np.exp(np.minimum(np.log(c) + (kappa if watson else 0.0) - top, 700.0))
     # P_ij = g_ij r_j with r_j = 1 / (sum_i g_ij + uniform_j); the sums over j take r as weights.
-    total = np.add.reduce(g, axis=1)
     r = 1.0 / (total + uniform)
     rows = total * r
     pzz = float(rows @ (squared_lengths(Z) if zz is None else zz))

@@ -13,7 +13,6 @@ from __future__ import annotations
 from typing import Optional
 
 import numpy as np
-from scipy.spatial import cKDTree
 from scipy.spatial.distance import cdist
 
 from .rigid import rigid_basis
@@ -30,10 +29,12 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     point farthest from those picked.  The sample is nearly uniform in space (a Poisson-disk-like
     set whose spacing is about the largest gap).
 
-    Each pick can only bring closer the points nearer to it than its own distance to the sample
-    (the largest gap), so only those, found in a k-d tree, are updated: about n log m work in
-    all rather than n m.  Their squared distances are computed exactly as a full update would,
-    so the picks, ties included, are the same.
+    Every pick updates every point's squared distance to the sample, coordinate by coordinate on
+    contiguous columns (the sum of the squared differences in coordinate order, as np.sum over a
+    row adds them): a few vectorised passes per pick, O(n m) in all.  Updating only the points
+    within the largest gap of the pick (found in a k-d tree, O(n log m) updates) gives the same
+    picks but costs more per pick in its query than the passes save, at every size measured up to
+    100,000 points and 4,000 picks.
     """
     pts = np.asarray(points, dtype=np.float64)
     n = pts.shape[0]
@@ -42,14 +43,19 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     first = int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))
     picked[0] = first
     d2 = np.sum((pts - pts[first]) ** 2, axis=1)
-    tree = cKDTree(pts) if m > 1 else None
+    columns = np.ascontiguousarray(pts.T)
+    new, term = np.empty(n), np.empty(n)
     for i in range(1, m):
         nxt = int(np.argmax(d2))
         picked[i] = nxt
-        # The radius is padded for the tree's own rounding of the distances.
-        near = np.asarray(tree.query_ball_point(pts[nxt], np.sqrt(d2[nxt]) * (1.0 + 1e-9),
-                                                return_sorted=False), dtype=np.intp)
-        d2[near] = np.minimum(d2[near], np.sum((pts[near] - pts[nxt]) ** 2, axis=1))
+        p = pts[nxt]
+        np.subtract(columns[0], p[0], out=new)
+        np.multiply(new, new, out=new)
+        for c in range(1, columns.shape[0]):
+            np.subtract(columns[c], p[c], out=term)
+            np.multiply(term, term, out=term)
+            np.add(new, term, out=new)
+        np.minimum(d2, new, out=d2)
     return picked
 
 

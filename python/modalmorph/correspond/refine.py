@@ -131,10 +131,15 @@ def outlier_constant(sigma2: float, dim: int, n1: int, n2: int, outlier: float) 
 EXP_CUTOFF = -50.0
 
 
-#: Entries of the exact posterior's exponents formed at once (a block of target rows): 128 KB
+#: Entries of the exact posterior's exponents formed at once (a block of target rows): 2 MB
 #: arrays stay in the cache through the block's passes (distance, Watson factor, shift,
-#: exponential, row sums) instead of each pass streaming the whole n2 x n1 array through memory.
-POSTERIOR_BLOCK = 16384
+#: exponential, row sums) instead of each pass streaming the whole n2 x n1 array through memory,
+#: and a paper-size posterior (up to 262,144 entries) is one block, without the per-block calls.
+#: mm.match (Sclaroff), least of 5 interleaved in-process runs, blocks of 16,384 / 131,072 /
+#: 262,144 / 524,288 entries: contour 200 -> 170 159 / 151 / 152 / 155 ms, surface 200 -> 170
+#: 159 / 149 / 151 / 151, CAP ED -> ES 600 -> 520 1589 / 1551 / 1518 / 1517, surface 400 -> 360
+#: 588 / 572 / 549 / 558, surface 1000 -> 900 3313 / 3176 / 3052 / 3163 (load about 3.5).
+POSTERIOR_BLOCK = 262144
 
 
 def _exp(x: np.ndarray, out: Optional[np.ndarray] = None) -> np.ndarray:

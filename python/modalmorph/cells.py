@@ -40,11 +40,14 @@ SEED = 4
 BLOCK = 16384
 #: Most cells of a shape measured by :func:`small_cell_distances` (bounds on every query-cell
 #: pair) instead of a :class:`CellLocator`, the pairs bounded at once, and the pairs evaluated
-#: at once (their temporary arrays below glibc's 128 KB mmap threshold, see
-#: :meth:`PairCells.distances`).
+#: at once.  A morph's frame metrics, in-process, interleaved, least of 9, blocks of 262,144 /
+#: 16,384 pairs against 32,768 / 2,048 (whose temporaries stay under glibc's initial 128 KB mmap
+#: threshold): CAP endocardium 120 -> 108 19.5 -> 14.1 ms, contour 200 -> 170 19.1 -> 15.4,
+#: surface 200 -> 170 35.3 -> 24.5 (the same distances).  glibc raises that threshold once a
+#: larger block is freed (a morph's mode matrices are), and fewer blocks are fewer calls.
 SMALL_CELLS = 1024
-PAIR_BLOCK = 32768
-EVAL_BLOCK = 2048
+PAIR_BLOCK = 262144
+EVAL_BLOCK = 16384
 #: Slack of the squared centroid distances of :func:`small_cell_distances`, relative to the
 #: largest squared distance of a centroid or query from their common origin (the matrix product's
 #: rounding is a few 1e-16 of it), and of its plane bound, relative to that distance.
@@ -374,7 +377,7 @@ class PairCells:
         slack = PLANE_SLACK * np.sqrt(extent2)
         c, flat = self.cell_count, self.count * self.cell_count
         # The blocks' arrays are reused: numpy allocates every temporary afresh, and one of more
-        # than glibc's mmap threshold (128 KB by default) gets fresh pages whose first touch costs
+        # than glibc's mmap threshold (128 KB at first) can get fresh pages whose first touch costs
         # several times the arithmetic on them.
         step = max(1, PAIR_BLOCK // flat)                              # queries, first pass
         rows = max(1, min(len(query), PAIR_BLOCK // c))                # queries, second pass

@@ -88,6 +88,30 @@ def test_reduced_morph_keeps_every_vertex_and_agrees_at_the_nodes(pair, reduced_
     assert r.metrics["mean_distance"][-1] < 0.3 * r.metrics["mean_distance"][0]
 
 
+def test_reduced_source_model_holds_the_lowest_modes_and_the_dynamics_every_mode(pair, reduced_morph):
+    """On the reduced path the matching and the refinement read the source's lowest modes (the
+    rigid ones, then max(match modes, deformation modes)), computed alone; the dynamics read every
+    mode (those of the full solve, bit for bit), computed when they first run."""
+    from modalmorph import pipeline
+    from modalmorph.correspond.refine import DEFORMATION_MODES
+    from modalmorph.options import make_options
+    for match_modes in (None, 40):
+        opts = make_options(scale="reduced", nodes=150, match_modes=match_modes)
+        models = pipeline._build(pair.source, pair.target, opts, None, {})
+        assert models.modes1.count == 6 + max(match_modes or 24, DEFORMATION_MODES)
+        full = gaussian_modes(models.X1, models.sigma, MAT)
+        assert "dynamics_modes" not in vars(models)                # not computed by the build
+        for name in ("values", "vectors", "coefficients", "rigid_coefficients"):
+            assert np.array_equal(getattr(models.dynamics_modes, name), getattr(full, name)), name
+        low = models.modes1
+        np.testing.assert_allclose(low.values, full.values[:low.count], rtol=1e-9,
+                                   atol=1e-12 * full.values.max())
+    assert reduced_morph.params["model_modes"] == full.count
+    match = mm.match(pair.source, pair.target, scale="reduced", nodes=150)
+    assert match.info["source_modes"]["count"] == 6 + DEFORMATION_MODES
+    np.testing.assert_array_equal(match.positions, reduced_morph.match.positions)
+
+
 def test_reduced_match_indices_refer_to_original_vertices(pair):
     """The paper's rule on the reduced path matches only sampled nodes, to sampled nodes."""
     m = mm.match(pair.source, pair.target, scale="reduced", nodes=150, refine="none")

@@ -22,6 +22,7 @@ from .errors import ModalMorphError
 from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import Modes, gaussian_modes, truss_modes
+from .materials import Material
 from .options import Options, make_options, stage_key
 from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
@@ -29,6 +30,7 @@ from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
 from .correspond.unmatched import node_targets
 from .correspond.foldfree import fold_free_goals
+from .correspond.refine import DEFORMATION_MODES
 from .correspond.vertices import refined_vertices
 
 Progress = Optional[Callable[[float, str], None]]
@@ -46,7 +48,9 @@ class _Models:
     Sclaroff path the vertices ``nodes1`` / ``nodes2`` sampled from them.  ``sigma`` and
     ``sigma2`` are the Gaussian widths of the source and target models in their own normalised
     units (None for bars).  ``modes2`` holds the target's lowest modes only, those the matching
-    compares (see :func:`_build`).  ``truss1`` is the source's sparse (K, M) on the bar paths.
+    compares (see :func:`_build`); on the reduced Sclaroff path so does ``modes1``, the source's
+    modes the matching and the refinement read, and the dynamics read :attr:`dynamics_modes`.
+    ``truss1`` is the source's sparse (K, M) on the bar paths; ``material`` the models'.
     """
 
     source: Shape
@@ -63,6 +67,17 @@ class _Models:
     nodes1: Optional[np.ndarray] = None
     nodes2: Optional[np.ndarray] = None
     truss1: Optional[tuple] = None
+    material: Optional[Material] = None
+
+    @cached_property
+    def dynamics_modes(self) -> Modes:
+        """The source's modes as the dynamics read them: every mode.  That is ``modes1`` except on
+        the reduced Sclaroff path, whose ``modes1`` holds only the lowest modes (computed without
+        the rest: a subset eigensolve and no coefficients of the others), so a match alone never
+        pays for the rest; they are computed here on first use."""
+        if self.nodes1 is None:
+            return self.modes1
+        return gaussian_modes(self.X1, self.sigma, self.material)
 
     @cached_property
     def target_cells(self) -> CellLocator:
@@ -178,17 +193,23 @@ def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict)
     timings["model"] = time.perf_counter() - t0
     _tick(progress, 0.05, "source modes")
     t0 = time.perf_counter()
-    modes1, truss1 = _modes(S, X1, opts, sigma, plan)
-    _tick(progress, 0.35, "target modes")
     # Only the matching reads the target's modes, its lowest elastic ones: the rigid ones (3 or 6)
-    # and those are computed (the eigenvectors are most of a dense eigensolve's work).
+    # and those are computed (the eigenvectors are most of a dense eigensolve's work).  On the
+    # reduced Sclaroff path the source's too, with the refinement's deformation modes; the
+    # dynamics compute every mode when they run (_Models.dynamics_modes).
     dim = X2.shape[1]
+    rigid = dim * (dim + 1) // 2
     match_count = opts.match_modes or wanted_match_modes(dim, opts.element)
-    modes2, _ = _modes(T, X2, opts, sigma2, plan, count=dim * (dim + 1) // 2 + match_count)
+    lowest = (rigid + max(match_count, DEFORMATION_MODES)
+              if opts.element == "sclaroff" and plan.nodes is not None else None)
+    modes1, truss1 = _modes(S, X1, opts, sigma, plan, count=lowest)
+    _tick(progress, 0.35, "target modes")
+    modes2, _ = _modes(T, X2, opts, sigma2, plan, count=rigid + match_count)
     timings["modes"] = time.perf_counter() - t0
     for modes, role in ((modes1, "source"), (modes2, "target")):
         check_stiff(modes, role, opts.element)
-    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, sigma2, f2, nodes1, nodes2, truss1)
+    return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, sigma2, f2, nodes1, nodes2, truss1,
+                   opts.material_value)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -507,7 +528,7 @@ def _goals(models: _Models, match: Match, mm: ModalMatch,
 def _body(models: _Models, opts: Options) -> tuple[Body, Modes, int]:
     """The source model as the dynamics needs it: retained modes at the nodes, the displacement
     field they give every vertex, and the residual vector's eigenvalue."""
-    modes = models.modes1
+    modes = models.dynamics_modes
     # modes_fraction of the computed modes on every path (on the reduced bar path, of the 80
     # lowest; the dynamics adds the target's residual vector to them).
     r = max(1, int(math.ceil(opts.modes_fraction * modes.count)))

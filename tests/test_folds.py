@@ -111,6 +111,31 @@ def test_flipped_surface_goals_are_relaxed_on_the_target():
     assert np.count_nonzero(kept) > 0.8 * source.n
 
 
+def test_relaxation_stops_once_it_no_longer_lowers_the_flips():
+    """A relaxation that cannot lower the flipped triangles (a target that projects every relaxed
+    goal onto one point, so the relaxed triangles collapse) stops after RELAX_PATIENCE steps, not
+    RELAX_STEPS, and keeps the goals with the fewest flips: the given ones."""
+    from modalmorph.correspond import foldfree
+    source = _ellipsoid(300, (1.0, 1.0, 1.0))
+    tri = source.triangles()
+    goals = source.points.copy()
+    a, b = tri[0, 0], tri[0, 1]
+    goals[[a, b]] = goals[[b, a]]
+    assert flipped_triangles(goals, source.points, tri) > 0
+
+    class Stuck:
+        """Projects every query point onto the first goal."""
+        calls = 0
+
+        def query(self, points):
+            Stuck.calls += 1
+            return CellLocator(goals[:1]).query(np.repeat(goals[:1], len(points), axis=0))
+
+    out = unfolded_on_surface(source.points, tri, goals, Stuck())
+    assert Stuck.calls == foldfree.RELAX_PATIENCE < foldfree.RELAX_STEPS
+    assert np.array_equal(out, goals)
+
+
 def _sunnybrook(case, i):
     vtkio = pytest.importorskip("modalmorph.io.vtkio")
     base = resources.files("modalmorph") / "data" / "sunnybrook" / case / "2d"

@@ -24,8 +24,9 @@ staying on the target's cells:
   triangles and :data:`RINGS` rings of neighbours around them are relaxed: each is moved to the
   mean of where its neighbours' goals put it by the source's edge vectors (turned and scaled by
   that similarity), then projected back onto the target's cells (a Jacobi step of the
-  shape-preserving Laplacian restricted to the target surface), until no triangle is flipped or
-  :data:`RELAX_STEPS` steps have been taken.  Every other goal is kept.
+  shape-preserving Laplacian restricted to the target surface), until no triangle is flipped,
+  :data:`RELAX_STEPS` steps have been taken, or :data:`RELAX_PATIENCE` steps in a row have not
+  lowered the fewest flipped triangles met.  Every other goal is kept.
 
 Every vertex keeps a goal on the target's cells (its confidence is not changed).
 """
@@ -47,6 +48,12 @@ MIN_GAP = 0.2
 RINGS = 2
 #: Largest number of relaxation steps on the target surface.
 RELAX_STEPS = 60
+#: Relaxation steps in a row that may fail to lower the fewest flipped triangles met before the
+#: relaxation stops (the goals with the fewest are kept either way).  On the bench cases the
+#: fewest was last lowered at step 1 (CAP endocardium ED -> ES, none left), step 6 (white ->
+#: pial surface, one left, which the other 54 of 60 steps kept) or never (pial -> inflated: all
+#: 60 steps had more than the 124 of the start): the steps past such a plateau only cost time.
+RELAX_PATIENCE = 10
 #: Relative change of a fitted arc-length parameter below which a goal is kept as it was.
 KEEP = 1e-9
 
@@ -250,7 +257,8 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
     -------
     (n, 3) float array
         The goals with the fewest flipped triangles met on the way (none, unless the relaxation
-        could not undo them in :data:`RELAX_STEPS` steps).
+        could not undo them in :data:`RELAX_STEPS` steps, or stopped lowering their count for
+        :data:`RELAX_PATIENCE` steps).
     """
     sim = fit_similarity(points, goals)
     R, scale = sim.rotation, sim.scale
@@ -270,6 +278,7 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
     pull = scale * (degree[:, None] * points - A @ points) @ R.T     # sum_u s R (X_v - X_u)
     region = np.zeros(n, dtype=bool)
     x, best, fewest = goals.copy(), goals.copy(), int(np.count_nonzero(bad))
+    since = 0                                          # steps since the fewest was lowered
     for _ in range(RELAX_STEPS):
         grow = np.zeros(n, dtype=bool)
         grow[triangles[bad].ravel()] = True
@@ -280,8 +289,9 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
         x[rows] = target.query((A[rows] @ x + pull[rows]) / degree[rows, None]).points
         bad = flipped(turned, oriented, x, triangles)
         count = int(np.count_nonzero(bad))
+        since += 1
         if count < fewest:
-            best, fewest = x.copy(), count
-        if not count:
+            best, fewest, since = x.copy(), count, 0
+        if not count or since == RELAX_PATIENCE:
             break
     return best

@@ -159,7 +159,8 @@ def _dense_gaussians(Y: np.ndarray, Z: np.ndarray, scale: float,
                      normals: Optional[tuple[np.ndarray, np.ndarray]]) -> tuple[np.ndarray, ...]:
     """The exact posterior's Gaussians g (n2, n1), each row shifted by its largest exponent, the
     shifts top (n2,) and the row sums (n2,) (see :func:`e_step`), formed by blocks of target rows
-    (:data:`POSTERIOR_BLOCK` entries).
+    (:data:`POSTERIOR_BLOCK` entries; a posterior of one block is formed as it is returned, without
+    copies).
 
     ``scale`` is -1 / (2 sigma^2); ``normals`` = (kappa NY (n1, dim), NZ (n2, dim)), the source
     normals already scaled by the Watson concentration, or None.  Every entry gets the arithmetic
@@ -169,24 +170,38 @@ def _dense_gaussians(Y: np.ndarray, Z: np.ndarray, scale: float,
     rounding differs from the matrix product's.
     """
     n1, n2 = Y.shape[0], Z.shape[0]
-    g, top, total = np.empty((n2, n1)), np.empty(n2), np.empty(n2)
     turned = None if normals is None else normals[0].T
-    bounds = list(range(0, n2, max(2, POSTERIOR_BLOCK // max(n1, 1)))) + [n2]
-    if len(bounds) > 2 and bounds[-1] - bounds[-2] == 1:
+    rows = max(2, POSTERIOR_BLOCK // max(n1, 1))
+    if rows >= n2:
+        return _gaussian_rows(Y, Z, scale, None if normals is None else normals[1], turned,
+                              np.empty((n2, n1)))
+    g, top, total = np.empty((n2, n1)), np.empty(n2), np.empty(n2)
+    bounds = list(range(0, n2, rows)) + [n2]
+    if bounds[-1] - bounds[-2] == 1:
         del bounds[-2]                                   # the last row joins the block before it
     for start, stop in zip(bounds[:-1], bounds[1:]):
         block = slice(start, stop)
-        e = cdist(Z[block], Y, "sqeuclidean")
-        e *= scale
-        if turned is not None:
-            cos = normals[1][block] @ turned
-            np.abs(cos, out=cos)
-            e += cos
-        shift = np.maximum.reduce(e, axis=1)
-        e -= shift[:, None]
-        top[block] = shift
-        total[block] = np.add.reduce(_exp(e, g[block]), axis=1)
+        _, top[block], total[block] = _gaussian_rows(Y, Z[block], scale,
+                                                     None if normals is None else normals[1][block],
+                                                     turned, g[block])
     return g, top, total
+
+
+def _gaussian_rows(Y: np.ndarray, Z: np.ndarray, scale: float, nz: Optional[np.ndarray],
+                   turned: Optional[np.ndarray], out: np.ndarray) -> tuple[np.ndarray, ...]:
+    """:func:`_dense_gaussians` of the target rows Z (m, dim), their normals nz (m, dim) and the
+    scaled source normals' transpose ``turned`` (dim, n1) (None: no Watson factor): the Gaussians
+    (m, n1), written into ``out`` (an (m, n1) array, overwritten), their shifts and row sums."""
+    e = cdist(Z, Y, "sqeuclidean")
+    e *= scale
+    if turned is not None:
+        cos = nz @ turned
+        np.abs(cos, out=cos)
+        e += cos
+    shift = np.maximum.reduce(e, axis=1)
+    e -= shift[:, None]
+    g = _exp(e, out)
+    return g, shift, np.add.reduce(g, axis=1)
 
 
 def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optional[int],

@@ -21,7 +21,7 @@ from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
 from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing
 from .correspond.matching import ModalMatch, modal_match
-from .fem.modes import Modes, gaussian_modes, truss_modes
+from .fem.modes import GaussianProblem, Modes, gaussian_modes, gaussian_problem, truss_modes
 from .materials import Material
 from .options import Options, make_options, stage_key
 from .fem.reduced import farthest_point_sample, interpolate
@@ -50,7 +50,8 @@ class _Models:
     units (None for bars).  ``modes2`` holds the target's lowest modes only, those the matching
     compares (see :func:`_build`); on the reduced Sclaroff path so does ``modes1``, the source's
     modes the matching and the refinement read, and the dynamics read :attr:`dynamics_modes`.
-    ``truss1`` is the source's sparse (K, M) on the bar paths; ``material`` the models'.
+    ``truss1`` is the source's sparse (K, M) on the bar paths; ``material`` the models';
+    ``problem1`` the source's eigenproblem on the reduced Sclaroff path, kept for that full solve.
     """
 
     source: Shape
@@ -68,16 +69,17 @@ class _Models:
     nodes2: Optional[np.ndarray] = None
     truss1: Optional[tuple] = None
     material: Optional[Material] = None
+    problem1: Optional[GaussianProblem] = None
 
     @cached_property
     def dynamics_modes(self) -> Modes:
         """The source's modes as the dynamics read them: every mode.  That is ``modes1`` except on
         the reduced Sclaroff path, whose ``modes1`` holds only the lowest modes (computed without
         the rest: a subset eigensolve and no coefficients of the others), so a match alone never
-        pays for the rest; they are computed here on first use."""
+        pays for the rest; they are solved here on first use, from the model built for those."""
         if self.nodes1 is None:
             return self.modes1
-        return gaussian_modes(self.X1, self.sigma, self.material)
+        return gaussian_modes(self.X1, self.sigma, self.material, problem=self.problem1)
 
     @cached_property
     def target_cells(self) -> CellLocator:
@@ -121,15 +123,19 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
 
 
 def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
-           plan: Plan, count: Optional[int] = None) -> tuple[Modes, Optional[tuple]]:
+           plan: Plan, count: Optional[int] = None,
+           problem: Optional[GaussianProblem] = None) -> tuple[Modes, Optional[tuple]]:
     """The model's modes, and for bars its sparse (K, M) (the residual vector's eigenvalue and
     the strain energy are computed from them).  ``count`` asks for the lowest modes only (all when
-    None); the reduced bar path computes its plan's count."""
+    None); the reduced bar path computes its plan's count.  ``problem``: the Sclaroff model's
+    eigenproblem when the caller keeps it (:func:`_sclaroff_problem`)."""
     material = opts.material_value
     if opts.element == "sclaroff":
-        check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
+        if problem is None:
+            problem = _sclaroff_problem(X, opts, sigma)
         # The Gaussian coefficients interpolate the modes off the nodes: the reduced path's need.
-        return gaussian_modes(X, sigma, material, count, coefficients=plan.nodes is not None), None
+        return gaussian_modes(X, sigma, material, count, coefficients=plan.nodes is not None,
+                              problem=problem), None
     if plan.modes is None:
         check_dense((X.shape[0],), X.shape[1], "axial")
     edges = bar_edges(Shape(X, shape.lines, shape.polys))
@@ -138,6 +144,13 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
              else truss_modes(X, K, M, count=plan.modes))
     modes = replace(modes, info=dict(modes.info, bars=int(len(edges))))
     return modes, (K, M)
+
+
+def _sclaroff_problem(X: np.ndarray, opts: Options, sigma: float) -> GaussianProblem:
+    """Sclaroff's model of the nodes X (normalised) as its elastic eigenproblem, once its size is
+    checked against :data:`DENSE_SCLAROFF_DOF_LIMIT`."""
+    check_dense((X.shape[0],), X.shape[1], "sclaroff", DENSE_SCLAROFF_DOF_LIMIT)
+    return gaussian_problem(X, sigma, opts.material_value)
 
 
 def check_stiff(modes: Modes, role: str, element: str) -> None:
@@ -202,14 +215,15 @@ def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict)
     match_count = opts.match_modes or wanted_match_modes(dim, opts.element)
     lowest = (rigid + max(match_count, DEFORMATION_MODES)
               if opts.element == "sclaroff" and plan.nodes is not None else None)
-    modes1, truss1 = _modes(S, X1, opts, sigma, plan, count=lowest)
+    problem1 = None if lowest is None else _sclaroff_problem(X1, opts, sigma)
+    modes1, truss1 = _modes(S, X1, opts, sigma, plan, count=lowest, problem=problem1)
     _tick(progress, 0.35, "target modes")
     modes2, _ = _modes(T, X2, opts, sigma2, plan, count=rigid + match_count)
     timings["modes"] = time.perf_counter() - t0
     for modes, role in ((modes1, "source"), (modes2, "target")):
         check_stiff(modes, role, opts.element)
     return _Models(S, T, f1, X1, X2, modes1, modes2, sigma, plan, sigma2, f2, nodes1, nodes2, truss1,
-                   opts.material_value)
+                   opts.material_value, problem1)
 
 
 def _match(models: _Models, opts: Options, progress: Progress, timings: dict) -> tuple[Match, ModalMatch]:
@@ -349,7 +363,7 @@ class Morpher:
         self._models: Optional[_Models] = None
         self._match_key: Optional[tuple] = None
         self._match: Optional[tuple[Match, ModalMatch]] = None
-        self._confident: Optional[tuple[float, Match, ModalMatch]] = None
+        self._confident: Optional[tuple[float, Match]] = None
         self._fit_key: Optional[tuple] = None
         self._fit: Optional[tuple[GoalFit, float]] = None
 
@@ -376,13 +390,13 @@ class Morpher:
             self._match, self._match_key = _match(models, opts, progress, timings), key
         # The threshold changes neither the matched positions nor their confidences, so the
         # goals' fit stays.
+        result, mm = self._match
         if self._confident is None or opts.min_confidence != self._confident[0]:
             t0 = time.perf_counter()
-            result, mm = self._match
             self._confident = (opts.min_confidence,
-                               confident(result, models.source.points, opts.min_confidence), mm)
+                               confident(result, models.source.points, opts.min_confidence))
             timings["matching"] = timings.get("matching", 0.0) + time.perf_counter() - t0
-        return self._confident[1:]
+        return self._confident[1], mm
 
     def match(self, source, target, progress: Progress = None, **options) -> Match:
         """:func:`match`, reusing the models of the previous call when they still apply."""

@@ -253,12 +253,65 @@ def rigid_mass(points: np.ndarray, sigma: float, material: Material) -> float:
     return float(material.rho * (np.pi * sigma * sigma) ** (points.shape[1] / 2.0))
 
 
+@dataclass(frozen=True)
+class GaussianProblem:
+    """The elastic eigenproblem of Sclaroff's element with exact rigid modes, before its solve
+    (:func:`gaussian_problem`): what :func:`gaussian_modes` needs for any number of modes, so a
+    model solved for its lowest modes can be solved for all of them without building it again.
+
+    Attributes
+    ----------
+    T : (m, r0) array
+        The Ms-orthonormal Ritz basis of one component (:func:`_basis_reduction`).
+    GT : (m, r0) array
+        The basis fields' values at the nodes, G T.
+    h, tau : arrays
+        The reflectors of the rigid constraint's QR (:func:`_complement`).
+    rank : int
+        The constraint's rank: Q's first ``rank`` columns span it, the others its null space.
+    restricted : (dim r0 - rank, dim r0 - rank) array
+        The projected stiffness on that null space (the eigenproblem's matrix; never overwritten).
+    R : (m dim, 3 or 6) array
+        The rigid basis about the nodes' centroid, node-major (:func:`rigid_basis`).
+    """
+
+    T: np.ndarray
+    GT: np.ndarray
+    h: np.ndarray
+    tau: np.ndarray
+    rank: int
+    restricted: np.ndarray
+    R: np.ndarray
+
+
+def gaussian_problem(points: np.ndarray, sigma: float, material: Material) -> GaussianProblem:
+    """Sclaroff's element on ``points`` (m, dim) with width ``sigma`` (same unit) reduced to its
+    elastic eigenproblem (see :func:`gaussian_modes` for the construction)."""
+    m, dim = points.shape
+    T, A = _basis_reduction(points, sigma, material)
+    R = rigid_basis(points, points.mean(axis=0))              # node-major (m dim, n_r)
+    R_cm = R.reshape(m, dim, -1).transpose(1, 0, 2).reshape(dim * m, -1)   # component-major
+    # Elastic directions: Gaussian fields whose nodal values G c have no rigid part, R^T G c = 0;
+    # in the reduced basis, c = B y, the null space Nul = Q[:, rank:] of the n_r rows R_a^T G T.
+    GT = gaussian_matrix(points, sigma) @ T                   # nodal values of the basis fields
+    h, tau, rank = _complement(np.concatenate([R_cm[a * m:(a + 1) * m].T @ GT for a in range(dim)],
+                                              axis=1))
+    # Nul^T A Nul is the trailing block of Q^T A Q = Q^T (Q^T A)^T (A symmetric), and Nul Y = Q
+    # [0; Y]: a few reflections instead of products with a dense Nul (eigh reads one triangle).
+    # A is exactly symmetric: A.T, its column-major view, reaches LAPACK without a transposing copy.
+    restricted = _reflect(h, tau, _reflect(h, tau, A.T, "T").T, "T")[rank:, rank:]
+    return GaussianProblem(T, GT, h, tau, rank, restricted, R)
+
+
 def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
-                   count: int | None = None, coefficients: bool = True) -> Modes:
+                   count: int | None = None, coefficients: bool = True,
+                   problem: Optional[GaussianProblem] = None) -> Modes:
     """The lowest ``count`` modes (all when None; the rigid ones always, and at least one elastic
     mode) of Sclaroff's element with exact rigid-body modes, with their Gaussian and rigid
     coefficients (``Modes.coefficients``, ``Modes.rigid_coefficients``) unless ``coefficients``
-    is False (only the reduced path interpolates the modes off the nodes).
+    is False (only the reduced path interpolates the modes off the nodes).  ``problem``: the
+    model's :func:`gaussian_problem` when the caller keeps it (built here when None; the same
+    modes either way).
 
     A nodal displacement is split U = R a + U_e: its rigid part (translation and infinitesimal
     rotation about the nodes' centroid, R = :func:`rigid_basis`) and an elastic part with no rigid
@@ -281,19 +334,8 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
     deformation (``bench/bench_rigid.py``).
     """
     m, dim = points.shape
-    T, A = _basis_reduction(points, sigma, material)
-    centre = points.mean(axis=0)
-    R = rigid_basis(points, centre)                           # node-major (m dim, n_r)
-    R_cm = R.reshape(m, dim, -1).transpose(1, 0, 2).reshape(dim * m, -1)   # component-major
-    # Elastic directions: Gaussian fields whose nodal values G c have no rigid part, R^T G c = 0;
-    # in the reduced basis, c = B y, the null space Nul = Q[:, rank:] of the n_r rows R_a^T G T.
-    GT = gaussian_matrix(points, sigma) @ T                   # nodal values of the basis fields
-    h, tau, rank = _complement(np.concatenate([R_cm[a * m:(a + 1) * m].T @ GT for a in range(dim)],
-                                              axis=1))
-    # Nul^T A Nul is the trailing block of Q^T A Q = Q^T (Q^T A)^T (A symmetric), and Nul Y = Q
-    # [0; Y]: a few reflections instead of products with a dense Nul (eigh reads one triangle).
-    # A is exactly symmetric: A.T, its column-major view, reaches LAPACK without a transposing copy.
-    restricted = _reflect(h, tau, _reflect(h, tau, A.T, "T").T, "T")[rank:, rank:]
+    p = gaussian_problem(points, sigma, material) if problem is None else problem
+    T, GT, h, tau, rank, restricted, R = p.T, p.GT, p.h, p.tau, p.rank, p.restricted, p.R
     n_r = R.shape[1]
     size = restricted.shape[0]
     wanted = size if count is None else int(min(max(count - n_r, 1), size))

@@ -198,6 +198,13 @@ def _gaussian_rows(Y: np.ndarray, Z: np.ndarray, scale: float, nz: Optional[np.n
         cos = nz @ turned
         np.abs(cos, out=cos)
         e += cos
+    return _shifted_exp(e, out)
+
+
+def _shifted_exp(e: np.ndarray, out: Optional[np.ndarray] = None) -> tuple[np.ndarray, ...]:
+    """Each row of the exponents e (m, k) shifted by its largest entry (e is overwritten) and
+    exponentiated (:func:`_exp`, into ``out`` when given): the Gaussians, the shifts (m,) and the
+    Gaussians' row sums (m,)."""
     shift = np.maximum.reduce(e, axis=1)
     e -= shift[:, None]
     g = _exp(e, out)
@@ -240,10 +247,7 @@ def e_step(Y: np.ndarray, Z: np.ndarray, sigma2: float, outlier: float, k: Optio
             cos = kappa * np.einsum("jkd,jd->jk", normals[0][idx], normals[1])
             np.abs(cos, out=cos)
             e += cos
-        top = np.maximum.reduce(e, axis=1)
-        e -= top[:, None]
-        g = _exp(e)
-        total = np.add.reduce(g, axis=1)
+        g, top, total = _shifted_exp(e)
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     # c exp(kappa - top), capped where the outlier alone explains the row (exp would overflow).
     uniform = np.exp(np.minimum(np.log(c) + (kappa if watson else 0.0) - top, 700.0))

@@ -84,7 +84,7 @@ MUTANTS = (
            "if np.any(values < -ZERO_RTOL * scale):", "if False:",
            ("test_modes.py::test_negative_eigenvalues_are_refused_and_rounding_is_zeroed",)),
     Mutant("rigid-share-sorted-wrong-way", "fem/modes.py",
-           "rigid[np.argsort(-frac[:low], kind=\"stable\")", "rigid[np.argsort(frac[:low], kind=\"stable\")",
+           "rigid[np.argsort(-frac, kind=\"stable\")", "rigid[np.argsort(frac, kind=\"stable\")",
            BARS),
     # fem/rigid.py
     Mutant("rotation-field-not-skew", "fem/rigid.py",

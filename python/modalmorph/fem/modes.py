@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from typing import Optional
 
 import numpy as np
@@ -44,8 +45,8 @@ class Modes:
         Eigenvalues omega^2, s^-2 for the model built on normalised coordinates.
     vectors : (n, dim, r) array
         Nodal displacement of every mode, M-orthonormal (Phi^T M Phi = I).
-    rigid_fraction : (r,) array
-        Share of each mode's nodal displacement (Euclidean) lying in the rigid-body fields.
+    rigid_fields : (n dim, 3 or 6) array
+        Orthonormal rigid-body fields of the nodes (:func:`rigid_fields`), node-major rows.
     rigid : (r,) bool array
         The rigid-body modes: exact by construction for Sclaroff's element (see
         :func:`gaussian_modes`), read from the spectrum for the bar truss (see
@@ -63,11 +64,19 @@ class Modes:
 
     values: np.ndarray
     vectors: np.ndarray
-    rigid_fraction: np.ndarray
+    rigid_fields: np.ndarray
     rigid: np.ndarray
     info: dict = field(default_factory=dict)
     coefficients: Optional[np.ndarray] = None
     rigid_coefficients: Optional[np.ndarray] = None
+
+    @cached_property
+    def rigid_fraction(self) -> np.ndarray:
+        """(r,) share of each mode's nodal displacement (Euclidean) lying in the rigid-body fields
+        (:func:`rigid_share`), computed on first use: no stage of a morph reads it, and over every
+        mode it took 0.5-0.7 ms per 120-node model (more than its classification needs, see
+        :func:`classify_rigid`)."""
+        return rigid_share(self.rigid_fields, self.vectors)
 
     @property
     def count(self) -> int:
@@ -95,23 +104,25 @@ def rigid_share(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
     return np.sum((q.T @ flat) ** 2, axis=0) / np.where(norms > 0, norms, 1.0)
 
 
-def classify_rigid(points: np.ndarray, values: np.ndarray, vectors: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rigid share of each mode and which modes count as rigid.
+def classify_rigid(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
+    """Which modes (n, dim, r) count as rigid, (r,) bool, for the orthonormal rigid fields q of
+    their nodes (:func:`rigid_fields`).
 
     The rigid modes are the 3 (2D) or 6 (3D) modes, among the lowest twice as many, with the largest
-    rigid share (the Euclidean share of the mode's nodal displacement in :func:`rigid_fields`).
-    Used for the bar truss, whose rigid motions are exact zero-energy modes but come out of the
-    eigensolver mixed among themselves with eigenvalues at rounding level.  (Sclaroff's element
-    has its rigid modes by construction, see :func:`gaussian_modes`; the literal element, without
-    them, has no zero-energy mode at all: :func:`literal_gaussian_modes`.)
+    rigid share (the Euclidean share of the mode's nodal displacement in q; only those lowest
+    modes' shares are computed).  Used for the bar truss, whose rigid motions are exact
+    zero-energy modes but come out of the eigensolver mixed among themselves with eigenvalues at
+    rounding level.  (Sclaroff's element has its rigid modes by construction, see
+    :func:`gaussian_modes`; the literal element, without them, has no zero-energy mode at all:
+    :func:`literal_gaussian_modes`.)
     """
     n, dim, r = vectors.shape
-    frac = rigid_share(rigid_fields(points), vectors)
     n_rigid = 3 if dim == 2 else 6
     rigid = np.zeros(r, dtype=bool)
     low = min(r, 2 * n_rigid)
-    rigid[np.argsort(-frac[:low], kind="stable")[:min(n_rigid, max(r - 1, 0))]] = True
-    return frac, rigid
+    frac = rigid_share(q, vectors[:, :, :low])
+    rigid[np.argsort(-frac, kind="stable")[:min(n_rigid, max(r - 1, 0))]] = True
+    return rigid
 
 
 #: Eigenvalues within this fraction of the largest of zero are rounding of zero-energy modes and
@@ -145,10 +156,11 @@ def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: d
         raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
                               "(check for near-duplicate points or change sigma)")
     values = zero_rounding(values)
-    frac, rigid = classify_rigid(points, values, vectors)
+    q = rigid_fields(points)
+    rigid = classify_rigid(q, vectors)
     info = dict(info, zero_energy_modes=int(np.count_nonzero(values == 0.0)),
                 rigid_modes=np.flatnonzero(rigid).tolist())
-    return Modes(values=values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info)
+    return Modes(values=values, vectors=vectors, rigid_fields=q, rigid=rigid, info=info)
 
 
 def _basis_reduction(points: np.ndarray, sigma: float, material: Material) -> tuple[np.ndarray, np.ndarray]:
@@ -356,12 +368,12 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
     if not (np.all(np.isfinite(all_values)) and np.all(np.isfinite(vectors))):
         raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
                               "(check for near-duplicate points or change sigma)")
-    frac = rigid_share(Q, vectors)                          # Q is rigid_fields(points)
     rigid = np.arange(all_values.size) < n_r
     info = dict(solver="dense eigh in the Gaussian basis, exact rigid modes", basis_size=m,
                 basis_kept=int(T.shape[1]), zero_energy_modes=n_r,
                 rigid_modes=list(range(n_r)))
-    modes = Modes(values=all_values, vectors=vectors, rigid_fraction=frac, rigid=rigid, info=info)
+    # Q is rigid_fields(points).
+    modes = Modes(values=all_values, vectors=vectors, rigid_fields=Q, rigid=rigid, info=info)
     if not coefficients:
         return modes
     coeffs = _per_component(T, Z).reshape(dim * m, -1)

@@ -51,12 +51,18 @@ SUNNYBROOK = REPO / "python" / "modalmorph" / "data" / "sunnybrook"
 VARIANTS = ("literal", "exact")
 
 
+def _literal_modes(points, sigma, material, count=None, coefficients=True, problem=None):
+    """:func:`modalmorph.fem.modes.literal_gaussian_modes` called as the pipeline calls
+    ``gaussian_modes``: it reduces its own basis (``problem``, the exact element's eigenproblem,
+    is not read) and always returns its coefficients."""
+    return fem_modes.literal_gaussian_modes(points, sigma, material, count)
+
+
 @contextmanager
 def element(variant: str):
     """The pipeline with the literal or the exact-rigid Gaussian element."""
     original = pipeline.gaussian_modes
-    pipeline.gaussian_modes = (fem_modes.literal_gaussian_modes if variant == "literal"
-                               else fem_modes.gaussian_modes)
+    pipeline.gaussian_modes = _literal_modes if variant == "literal" else fem_modes.gaussian_modes
     try:
         yield
     finally:

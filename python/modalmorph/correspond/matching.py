@@ -25,7 +25,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
-from ..geometry import fit_similarity
+from ..geometry import rotation_of
 from ..fem.modes import Modes
 
 #: Relative eigenvalue gap that separates two blocks of modes (in both spectra).
@@ -118,6 +118,17 @@ def aligned(F2: np.ndarray, rotation: np.ndarray, block_maps: list[np.ndarray],
     Q = block_diagonal(block_maps, runs)
     K = (rotation[:, None, :, None] * Q[None, :, None, :]).reshape(dim * p, dim * p)
     return (F2.reshape(n, dim * p) @ K).reshape(n, dim, p)
+
+
+def mixed(F2r: np.ndarray, block_maps: list[np.ndarray], runs: list[slice]) -> np.ndarray:
+    """Target features already turned into the source's frame, F2r_n = rotation^T F2_n (n, dim, p),
+    mixed by each block's transform: out_n = F2r_n Q, Q the :func:`block_diagonal` of the maps,
+    as one (n dim, p) x (p, p) product.  :func:`aligned` to rounding, with the rotation applied
+    once per alignment (the maps are fitted to those turned features) instead of through
+    kron(rotation, Q) at every affinity: on the CAP endocardium with bars, 108 x 3 x 32, 45-52
+    against 107 us (in-process, least of 5, load 2-4; /work/notes/s5/pf_alt_parts.py)."""
+    n, dim, p = F2r.shape
+    return (F2r.reshape(n * dim, p) @ block_diagonal(block_maps, runs)).reshape(n, dim, p)
 
 
 def fit_block_maps(F1: np.ndarray, F2r: np.ndarray, i: np.ndarray, j: np.ndarray,
@@ -258,19 +269,21 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
     stopped (that Z's assignment first), up to ``iterations`` in all.  ``tree``: a cKDTree of X1
     for the start's nearest points (built when None; the starts of one matching share one)."""
     dim = X1.shape[1]
+    turned = np.matmul(rotation.T, F2)                  # the target's features in the source's frame
     if resume is None:
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
         _, i0 = (cKDTree(X1) if tree is None else tree).query(X2 @ rotation)
         j0 = np.arange(X2.shape[0])
-        maps = fit_block_maps(F1, np.matmul(rotation.T, F2), i0, j0, runs)
+        maps = fit_block_maps(F1, turned, i0, j0, runs)
         Z = rows = cols = previous = None
         first = 1
     else:
         Z, rows, cols, rotation, first, maps = resume
+        turned = np.matmul(rotation.T, F2)
         previous = None if rows is None else (rows.tobytes(), cols.tobytes())
     for iteration in range(first, iterations + 1):
         if Z is None:
-            Z = affinity(F1, aligned(F2, rotation, maps, runs))
+            Z = affinity(F1, mixed(turned, maps, runs))
         if iteration == iterations and not assign_last:
             break
         rows, cols = assign(Z, rule)
@@ -280,16 +293,27 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
         if key == previous or rows.size < dim + 1:
             break
         previous = key
-        rotation, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
+        rotation, turned, maps = _alignment(X1, X2, F1, F2, runs, rows, cols)
         if iteration < iterations:
             Z = None
     return Z, rows, cols, rotation, iteration, maps
 
 
 def _alignment(X1, X2, F1, F2, runs, rows, cols):
-    """The rotation (Horn) and block maps (:func:`fit_block_maps`) fitted to the pairs."""
-    rotation = fit_similarity(X1[rows], X2[cols]).rotation
-    return rotation, fit_block_maps(F1, np.matmul(rotation.T, F2), rows, cols, runs)
+    """The rotation (Horn) fitted to the pairs, the target features it turns (rotation^T F2_n)
+    and the block maps (:func:`fit_block_maps`) fitted to those."""
+    rotation = horn_rotation(X1[rows], X2[cols])
+    turned = np.matmul(rotation.T, F2)
+    return rotation, turned, fit_block_maps(F1, turned, rows, cols, runs)
+
+
+def horn_rotation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The rotation of :func:`modalmorph.geometry.fit_similarity` (x, y) (m >= 2 pairs, unweighted),
+    bit for bit, without its scale and translation, which the alternation does not use (the same
+    centring and cross-covariance; CAP endocardium with bars, about 100 pairs: 56 against 99 us,
+    in-process, least of 5, load about 4; /work/notes/s5/pf_alt_parts.py)."""
+    a, b = x - x.mean(axis=0), y - y.mean(axis=0)
+    return rotation_of(b.T @ a)
 
 
 def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):

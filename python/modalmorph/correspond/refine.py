@@ -315,6 +315,15 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
     return w
 
 
+def displaced(X: np.ndarray, Phi: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """The deformed source x_i + Phi_i w (n, dim) for the basis Phi (n, dim, r) and amplitudes w
+    (r,), as one (n dim, r) matrix-vector product: numpy's stacked Phi @ w, a (dim, r) product
+    per point, takes 8-11 us on the CAP endocardium's 120 x 3 x 32 and this 2.4-2.9 (least of 5;
+    /work/notes/s5/pf_mstep_try.py); equal to rounding (2.7e-16 relative there)."""
+    n, dim, r = Phi.shape
+    return X + (Phi.reshape(n * dim, r) @ w).reshape(n, dim)
+
+
 def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
              sigma2: float, weights: Optional[np.ndarray] = None, outlier: float = OUTLIER,
              neighbours: Optional[int] = NEIGHBOURS,
@@ -363,7 +372,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     sim = start
     w = np.zeros(Phi.shape[2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
-    U = X + Phi @ w                                      # the deformed source, x_i + Phi_i w
+    U = displaced(X, Phi, w)
     Y = sim.apply(U)
     zz = squared_lengths(Z)
     iteration = 0
@@ -378,7 +387,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         sim = m_step_similarity(U, P1, PZ, prior)
         if w.size:
             w = m_step_modes(X, Phi, lam, sim, P1, PZ, sigma2, n_p, stiffness)
-            U = X + Phi @ w
+            U = displaced(X, Phi, w)
         Y = sim.apply(U)
         # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
         residual = pzz - 2.0 * float(np.add.reduce(PZ * Y, axis=None)) + float(P1 @ squared_lengths(Y))
@@ -472,7 +481,8 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
         reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
                        **dict(options, normals=pick(f1, f2)))
         iterations += reg.iterations
-    return replace(reg, positions=reg.similarity.apply(V1 + Phi @ reg.weights), iterations=iterations)
+    return replace(reg, positions=reg.similarity.apply(displaced(V1, Phi, reg.weights)),
+                   iterations=iterations)
 
 
 def _two_paths(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,

@@ -189,3 +189,36 @@ def test_screened_starts_pick_what_every_start_run_to_convergence_picks(element,
     assert got[-1]["start"] == want
     assert np.array_equal(got[1], full[want][1]) and np.array_equal(got[2], full[want][2])
     np.testing.assert_array_equal(got[0], full[want][0])
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_a_screened_start_resumes_only_below_the_given_objective(element, monkeypatch):
+    """best_alternation resumes its best screened start only when that start's objective is already
+    below the given orientation's (synthetic surface 120/100: with Sclaroff's element it is 1.25
+    of it and is not resumed, the given run kept; with bars 0.92, resumed and kept); a start not
+    resumed reports its screened objective."""
+    from modalmorph.correspond import matching
+    from modalmorph.options import make_options
+    from modalmorph.pipeline import _build, default_match_modes
+    p = synthetic.surface_pair(120, 100, seed=1)
+    models = _build(p.source, p.target, make_options(element=element), None, {})
+    count = default_match_modes(models.modes1, models.modes2, models.X1.shape[1], element)
+    F1, l1 = matching.features(models.modes1, count)
+    F2, l2 = matching.features(models.modes2, count)
+    calls = []
+    real = matching.alternate
+
+    def spy(*args, **kwargs):
+        run = real(*args, **kwargs)
+        calls.append((kwargs.get("resume") is not None, kwargs.get("assign_last", True), run))
+        return run
+
+    monkeypatch.setattr(matching, "alternate", spy)
+    got = matching.best_alternation(models.X1, models.X2, F1, F2, matching.blocks(l1, l2), "global", 4.0)
+    given = matching._objective(calls[0][2][0])
+    screened = min(matching._objective(run[0]) for _, last, run in calls[1:] if not last)
+    resumed = [run for again, _, run in calls if again]
+    assert bool(resumed) == (screened < given) == (element == "axial")
+    assert got[-1]["start"] == (1 if element == "axial" else 0)
+    if not resumed:
+        assert got[-1]["best_turned_objective"] == screened

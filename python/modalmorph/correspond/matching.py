@@ -321,10 +321,11 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     (:func:`start_rotations`) has an objective (mean row minimum of Z) lower by more than
     :data:`ORIENTATION_MARGIN`.  The turned starts run :data:`SCREEN_ITERATIONS` alternations
     each, the last one's Z (their objective) without its assignment, which only a resumed run
-    uses (one Hungarian per turned start saved); the one
-    with the lowest objective then resumes, exactly as if it had not been stopped, up to
-    :data:`MAX_ITERATIONS`.  Returns what :func:`alternate` does, and its info in a dict
-    ``orientation`` (which start won, both objectives)."""
+    uses (one Hungarian per turned start saved); the one with the lowest objective then resumes,
+    exactly as if it had not been stopped, up to :data:`MAX_ITERATIONS`, when that objective is
+    below the given run's (else it is not resumed, and its screened objective is the turned one
+    reported).  Returns what :func:`alternate` does, and its info in a dict ``orientation`` (which
+    start won, both objectives)."""
     starts = start_rotations(X1)
     tree = cKDTree(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS, tree=tree)
@@ -336,7 +337,10 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
         score = _objective(run[0])
         if score < best_score:
             best, best_score, best_start = run, score, number
-    if best_start and best[4] == SCREEN_ITERATIONS:     # stopped by the screen, not converged
+    # A screened start not already below the given orientation resumes in vain: it would need a
+    # further 10 % (ORIENTATION_MARGIN) from its remaining alternations, and on the bench such
+    # runs ended at 0.993-1.068 of the given objective (docs/correspondence.md).
+    if best_start and best[4] == SCREEN_ITERATIONS and best_score < given_score:
         best = alternate(X1, X2, F1, F2, runs, best[3], rule, max_affinity, MAX_ITERATIONS, resume=best)
         best_score = _objective(best[0])
     if not best_score < (1.0 - ORIENTATION_MARGIN) * given_score:

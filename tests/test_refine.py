@@ -333,6 +333,42 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
     np.testing.assert_allclose(run[3], calls[wins])
 
 
+@pytest.mark.parametrize("dim, ratio, kept", [(3, 0.90, "turned"), (3, 0.97, "given"), (2, 1.5, "turned")])
+def test_a_turned_start_keeps_its_registration_in_3d_only_if_that_fits_clearly_better(
+        monkeypatch, dim, ratio, kept):
+    """With the given orientation's matches beside a turned start's, a 3D refinement registers
+    from both and keeps the turned start's only when its sigma^2 is below (1 - TURNED_MARGIN) of
+    the other's (here ``ratio`` of it); a contour keeps the turned start's without the second run."""
+    from modalmorph.correspond import vertices
+    from modalmorph.options import make_options
+    from modalmorph.pipeline import _build
+    p = synthetic.surface_pair(60, 50, seed=1) if dim == 3 else synthetic.contour_pair(seed=1)
+    models = _build(p.source, p.target, make_options(), None, {})
+    n1, n2 = p.source.n, p.target.n
+    turned_index, given_index = np.arange(n1) % n2, (np.arange(n1) + 3) % n2
+    starts = []
+
+    def fake(V1, V2, Phi, lam, start, normals=None, between=None, **options):
+        starts.append(start)
+        return refine.Registration(positions=start.apply(V1), similarity=start,
+                                   weights=np.zeros(lam.size), sigma2=1.0 if len(starts) == 2 else ratio,
+                                   outlier_constant=0.1, iterations=10 * len(starts))
+
+    monkeypatch.setattr(vertices, "register_vertices", fake)
+    vm = vertices.refined_vertices(p.source, p.target, models.frame1, models.modes1, turned_index,
+                                   modal_objective=0.1, given_index=given_index)
+    V1 = models.frame1.apply(p.source.points)
+    V2 = frame_of(p.target.points).apply(p.target.points)
+    want = fit_similarity(V1, V2[turned_index])
+    np.testing.assert_allclose(starts[0].rotation, want.rotation)
+    assert len(starts) == (2 if dim == 3 else 1)
+    if dim == 3:
+        np.testing.assert_allclose(starts[1].rotation, fit_similarity(V1, V2[given_index]).rotation)
+        assert vm.info["iterations"] == 30
+    assert vm.info["start"].startswith("modal matches from the given") == (kept == "given")
+    assert abs(ratio - 1.0 + vertices.TURNED_MARGIN) > 0.01          # the cases straddle the margin
+
+
 def test_contour_turned_far_is_recovered_by_a_turned_start():
     """A real failure of the given orientation (a contour turned 45 degrees) is overruled."""
     pair = synthetic.contour_pair(angle_deg=45.0, seed=0)

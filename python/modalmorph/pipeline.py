@@ -240,10 +240,8 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
         raise ModalMorphError(f"only {int(np.count_nonzero(m))} nodes could be matched; the shapes "
                               "are too different for modal matching (try more match_modes, a larger "
                               "max_affinity, or assignment='global')")
-    # Public indices are vertex indices; on the reduced path only the model nodes are matched.
+    target_index = _vertex_index(models, mm.target_index)
     src, dst = models.source_nodes(), models.target_nodes()
-    target_index = np.full(models.source.n, -1, dtype=np.int64)
-    target_index[src[m]] = dst[mm.target_index[m]]
     # Vertices that are not model nodes take the affinity of their nearest model node.
     nearest = cKDTree(models.source.points[src]).query(models.source.points)[1]
     aff = mm.affinity[nearest]
@@ -258,9 +256,20 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
         info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
-    match = _vertex_matches(models, match, opts)
+    given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
+    match = _vertex_matches(models, match, opts, given)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
+
+
+def _vertex_index(models: _Models, node_index: np.ndarray) -> np.ndarray:
+    """Model-node matches (source node -> target node, -1 unmatched) as vertex indices: on the
+    reduced path only the model nodes are matched."""
+    src, dst = models.source_nodes(), models.target_nodes()
+    m = node_index >= 0
+    target_index = np.full(models.source.n, -1, dtype=np.int64)
+    target_index[src[m]] = dst[node_index[m]]
+    return target_index
 
 
 def _radius(models: _Models, opts: Options) -> float:
@@ -269,17 +278,20 @@ def _radius(models: _Models, opts: Options) -> float:
     return opts.radius if opts.radius is not None else 2.0 * mean_spacing(models.target.points[models.target_nodes()])
 
 
-def _vertex_matches(models: _Models, match: Match, opts: Options) -> Match:
+def _vertex_matches(models: _Models, match: Match, opts: Options,
+                    given: Optional[np.ndarray] = None) -> Match:
     """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
     registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
-    ``refine='none'`` the paper's targets (:func:`node_targets`)."""
+    ``refine='none'`` the paper's targets (:func:`node_targets`).  ``given``: when a turned start
+    won the modal matching, the vertex matches of the run from the given orientation (see
+    :func:`modalmorph.correspond.vertices.refined_vertices`), else None."""
     S, T = models.source, models.target
     if opts.refine == "none":
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
     vm = refined_vertices(S, T, models.frame1, models.modes1, match.target_index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          match.info.get("modal_objective"))
+                          match.info.get("modal_objective"), given)
     sim = fit_similarity(S.points, vm.positions)
     return replace(match, target_index=vm.target_index, rotation=sim.rotation, scale=sim.scale,
                    translation=sim.translation, positions=vm.positions, confidence=vm.confidence,

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Optional
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -65,6 +66,9 @@ class ModalMatch:
     target_index: np.ndarray
     affinity: np.ndarray
     info: dict
+    #: When a turned start won (``info['orientation']['start']`` > 0): the matches of the run from
+    #: the shapes' own orientation, source node -> target node (-1 unmatched); else None.
+    given_index: Optional[np.ndarray] = None
 
 
 def features(modes: Modes, count: int) -> tuple[np.ndarray, np.ndarray]:
@@ -325,7 +329,8 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     exactly as if it had not been stopped, up to :data:`MAX_ITERATIONS`, when that objective is
     below the given run's (else it is not resumed, and its screened objective is the turned one
     reported).  Returns what :func:`alternate` does, and its info in a dict ``orientation`` (which
-    start won, both objectives)."""
+    start won, both objectives, and ``given_pairs``: the rows and columns of the run from the
+    given orientation)."""
     starts = start_rotations(X1)
     tree = cKDTree(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS, tree=tree)
@@ -347,7 +352,7 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
         best, best_start = given, 0
     orientation = dict(start=best_start, starts=len(starts), given_objective=given_score,
                        best_turned_objective=best_score if len(starts) > 1 else None,
-                       turned_deg=rotation_angle(best[3]))
+                       turned_deg=rotation_angle(best[3]), given_pairs=given[1:3])
     return best + (orientation,)
 
 
@@ -381,10 +386,18 @@ def modal_match(X1: np.ndarray, X2: np.ndarray, modes1: Modes, modes2: Modes, co
     runs = blocks(l1, l2)
     Z, rows, cols, _, iteration, _, orientation = best_alternation(X1, X2, F1, F2, runs, rule,
                                                                    max_affinity)
-    target_index = np.full(X1.shape[0], -1, dtype=np.int64)
-    target_index[rows] = cols
+    given_rows, given_cols = orientation.pop("given_pairs")
     aff = np.min(Z, axis=1)
     aff[rows] = Z[rows, cols]
     info = dict(match_modes=count, blocks=[r.stop - r.start for r in runs], iterations=iteration,
                 assignment=rule, orientation=orientation)
-    return ModalMatch(target_index=target_index, affinity=aff, info=info)
+    given = _index(X1.shape[0], given_rows, given_cols) if orientation["start"] else None
+    return ModalMatch(target_index=_index(X1.shape[0], rows, cols), affinity=aff, info=info,
+                      given_index=given)
+
+
+def _index(n1: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Pairs (rows, cols) as a source -> target index of n1 entries, -1 where unmatched."""
+    target_index = np.full(n1, -1, dtype=np.int64)
+    target_index[rows] = cols
+    return target_index

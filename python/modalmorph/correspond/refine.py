@@ -451,9 +451,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``normals``: unsigned
     unit normals of V1 and V2 (each (n, dim)) or None.  ``between``: points of a contour target
     between its vertices and their unsigned normals (:func:`modalmorph.correspond.normals.segment_points`,
-    normalised target frame) or None.  When the whole target is the coarse one, the kept path
-    then continues against the vertices and those points together, so that the source settles
-    on the contour, not on its vertex sample.  ``options`` are those of :func:`register`.
+    normalised target frame) or None.  When the whole target is the coarse one, both paths
+    then continue against the vertices and those points together, so that the source settles
+    on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept.
+    ``options`` are those of :func:`register`.
     """
     c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
     X, Z = V1[c1], V2[c2]
@@ -464,14 +465,17 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     if between is not None and normals is not None and V2.shape[0] <= COARSE_POINTS:
         # Against its vertices alone, a contour registered to another sampling of a contour fits
         # best with vertices facing vertices: the smaller sigma^2 can come from sliding along it
-        # (synthetic contour: 0.80 where the truth's sigma^2 is 19 % higher).  So the kept path
-        # continues against the contour itself, its vertices and the points between them, with
-        # its rotation held (:data:`ONWARD_SPIN`): the slide is undone, the turn kept.
-        settled = min(candidates, key=lambda r: r.sigma2)
+        # (synthetic contour: 0.80 where the truth's sigma^2 is 19 % higher).  So both paths
+        # continue against the contour itself, its vertices and the points between them, each with
+        # its rotation held (:data:`ONWARD_SPIN`): the slide is undone, the turn kept; and the
+        # paths are compared there.  Compared on the vertices, a path slid round the contour can
+        # fit 2 % better and be wrong everywhere (a Sunnybrook slice turned 8 degrees, 147 -> 169
+        # points: 0.00, the other path 1.00, whose sigma^2 against the contour is 15 % lower).
         dense = dict(coarse, normals=(normals[0][c1], np.vstack([normals[1], between[1]])),
                      spin=ONWARD_SPIN)
-        candidates = [register(X, np.vstack([Z, between[0]]), Phi[c1], lam, settled.similarity,
-                               settled.sigma2, settled.weights, **dense)]
+        contour = np.vstack([Z, between[0]])
+        candidates = [register(X, contour, Phi[c1], lam, r.similarity, r.sigma2, r.weights, **dense)
+                      for r in candidates]
         runs += candidates
     reg = min(candidates, key=lambda r: r.sigma2)
     iterations = sum(r.iterations for r in runs)

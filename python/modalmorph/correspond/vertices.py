@@ -8,7 +8,7 @@ target surface or contour, the target vertex nearest it, and a confidence.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
@@ -30,6 +30,20 @@ from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 #: level) the given orientation, the stronger evidence for a pair from one scanner, is the start
 #: (those slices: at most 22 degrees, most under 7).
 INFORMATIVE_OBJECTIVE = 0.5
+#: In 3D the registration from a turned start of the modal matching
+#: (:func:`modalmorph.correspond.matching.best_alternation`) is kept only when its final sigma^2 is
+#: lower by more than this fraction than that of the registration from the given orientation's
+#: matches, run beside it.  The modal affinity cannot see a spin about a near-symmetry axis: on
+#: the CAP epicardium, starts spun 22-46 degrees won the modal objective by 15-16 % and were wrong
+#: (found on 80 drawn cases of an earlier version of bench/bench_sweep.py: precision 0.04-0.16
+#: on 5 of the 9 3D turned wins, 1.00 from the given orientation), while their registrations
+#: fitted worse (sigma^2 26-59 % higher) or tied (within 0.03 %).  5 % is many times the ties and
+#: well below the misfits.  Contours keep the modal objective's verdict: there a turned start won
+#: 15 times, and wherever the two orientations' results differed (11 times) the turned one was
+#: right, its sigma^2 as close as 0.1 % to the other's.  On the sweep as shipped (``--seed 2026``
+#: and ``--seed 7``, drawn afterwards) the check lifts two CAP epicardium pairs of seed 7 from
+#: 0.23 and 0.15 to 1.00 and changes no other 3D case.
+TURNED_MARGIN = 0.05
 
 
 @dataclass(frozen=True)
@@ -60,7 +74,8 @@ class VertexMatch:
 def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                      node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
                      sigma: Optional[float] = None,
-                     modal_objective: Optional[float] = None) -> VertexMatch:
+                     modal_objective: Optional[float] = None,
+                     given_index: Optional[np.ndarray] = None) -> VertexMatch:
     """Refine the modal matching of ``source`` to ``target`` and match every source vertex.
 
     Parameters
@@ -83,20 +98,32 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         partner).  Above :data:`INFORMATIVE_OBJECTIVE` the registration starts from the given
         orientation (the identity between the normalised shapes) instead of the similarity of the
         modal matches; None: from the matches.
+    given_index : (n1,) int array or None
+        When ``node_index`` comes from a turned start of the modal matching: the matches of the
+        run from the shapes' own orientation (same form).  In 3D the registration then also runs
+        from those, and the turned start's is kept only if it fits clearly better
+        (:data:`TURNED_MARGIN`).
     """
     frame2 = frame_of(target.points)
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
-    if informative:
-        rows = np.flatnonzero(node_index >= 0)
-        start = fit_similarity(V1[rows], V2[node_index[rows]])
-    else:
-        start = Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
+    start = _matched_similarity(V1, V2, node_index) if informative else \
+        Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
+    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
     n1, n2 = vertex_normals(source), vertex_normals(target)
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
     reg = register_vertices(V1, V2, Phi, lam, start, normals, between)
+    if (informative and given_index is not None and V1.shape[1] == 3
+            and np.count_nonzero(given_index >= 0) > V1.shape[1]):
+        other = register_vertices(V1, V2, Phi, lam, _matched_similarity(V1, V2, given_index),
+                                  normals, between)
+        iterations = reg.iterations + other.iterations
+        if not reg.sigma2 < (1.0 - TURNED_MARGIN) * other.sigma2:
+            reg, chosen = other, "modal matches from the given orientation (the turned start's " \
+                "registration fitted no better)"
+        reg = replace(reg, iterations=iterations)
     normalised = Shape(V2, target.lines, target.polys)
     cells = CellLocator(normalised)
     close = cells.query(reg.positions)
@@ -105,6 +132,12 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                                             close.points, confidence, cells))
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
     info = dict(method="modal-cpd", iterations=reg.iterations,
-                start="modal matches" if informative else "given orientation (modal matches uninformative)",
+                start=chosen,
                 sigma=float(np.sqrt(reg.sigma2)) * frame2.scale, deformation_modes=int(lam.size))
     return VertexMatch(target_index, positions, confidence, info)
+
+
+def _matched_similarity(V1: np.ndarray, V2: np.ndarray, node_index: np.ndarray) -> Similarity:
+    """The similarity (Horn / Umeyama) of the matched vertices V1 -> V2[node_index] (-1 unmatched)."""
+    rows = np.flatnonzero(node_index >= 0)
+    return fit_similarity(V1[rows], V2[node_index[rows]])

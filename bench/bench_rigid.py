@@ -12,11 +12,13 @@ into the pipeline for this comparison only), ``exact`` the engine's element with
    first 20 elastic modes, and the critical-damping ratio the damping gives the first elastic
    mode (asked: the low end of ``damping``, 0.7 by default; the Rayleigh line is fitted over the
    modes classed elastic);
-2. matching against ground truth: synthetic pairs (3 seeds x 0/30 degrees), Sunnybrook contours
-   (CC0, shipped: each contour against its own resampling, every 4th point against every 3rd,
-   turned 10 degrees and scaled 0.9; a match is right within one target spacing along the
-   contour) and the CAP mean LV, ED -> ES (GPL-2, read from DIR, default
-   ``../shared/data/cap-lv-mean``; skipped when absent; vertex i is the same point in both);
+2. the paper's modal matching (``refine='none'``: the stage the element's modes feed directly; the
+   refinement matches every vertex) against ground truth: synthetic pairs (3 seeds x 0/30
+   degrees), Sunnybrook contours (CC0, shipped: each contour against its own resampling, every
+   4th point against every 3rd, turned 10 degrees and scaled 0.9; a match is right within one
+   target spacing along the contour) and the CAP mean LV, ED -> ES (GPL-2, read from DIR,
+   default ``../shared/data/cap-lv-mean``; skipped when absent; vertex i is the same point in
+   both);
 3. transients, with the default and the paper's damping: a morph onto a translated copy of the
    shape itself (every frame should be the source translated: the largest non-rigid deformation,
    RMS residual of a frame after removing its mean shift, over the target's diagonal), the
@@ -151,7 +153,7 @@ def main() -> None:
                     for angle in (0.0, 30.0):
                         pair = (synthetic.contour_pair(seed=seed, angle_deg=angle) if dim == 2
                                 else synthetic.surface_pair(seed=seed, angle_deg=angle))
-                        results.append(pair.precision_recall(mm.match(pair.source, pair.target).target_index))
+                        results.append(pair.precision_recall(mm.match(pair.source, pair.target, refine="none").target_index))
             p, r = np.mean(results, axis=0)
             print(f"| synthetic {dim}D (6 pairs) | {variant} | {p:.3f} | {r:.3f} |", flush=True)
     for case, sl in (("SC-HF-I-07", 3), ("SC-N-02", 3)):
@@ -159,7 +161,7 @@ def main() -> None:
             S, T, truth = resampled_pair(sunnybrook_contour(case, sl, phase))
             for variant in VARIANTS:
                 with element(variant):
-                    idx = mm.match(S, T).target_index
+                    idx = mm.match(S, T, refine="none").target_index
                 print(f"| Sunnybrook {case} slice {sl} {phase} ({len(S)} -> {len(T)}) | {variant} | "
                       f"{contour_precision(idx, truth, len(T)):.3f} | {np.mean(idx >= 0):.3f} |", flush=True)
     if (args.data / "merged_ED_endo.vtp").is_file():
@@ -168,7 +170,7 @@ def main() -> None:
             T = shape_from_polydata(read_polydata(args.data / f"merged_ES_{wall}.vtp"), name="ES")
             for variant in VARIANTS:
                 with element(variant):
-                    idx = mm.match(S, T).target_index
+                    idx = mm.match(S, T, refine="none").target_index
                 rows = np.flatnonzero(idx >= 0)
                 err = np.linalg.norm(T.points[idx[rows]] - T.points[rows], axis=1)
                 print(f"| CAP mean LV {wall} ED -> ES ({S.n}) | {variant} | exact {np.mean(idx[rows] == rows):.3f}, "

@@ -198,9 +198,9 @@ def test_segment_points_lie_on_the_segments_with_their_normals():
 
 
 def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
-    """register_vertices runs the free-mode path and the similarity-first path from the start and
-    continues the one with the smaller final sigma^2 against the whole contour (its vertices and
-    the points between them), from that path's sigma^2 (each run recorded here)."""
+    """register_vertices runs the free-mode path and the similarity-first path from the start,
+    continues each against the whole contour (its vertices and the points between them) from its
+    own sigma^2, and keeps the continuation with the smaller sigma^2 there (each run recorded)."""
     from modalmorph.correspond.normals import SEGMENT_POINTS
     pair = synthetic.contour_pair(seed=0)
     runs = []
@@ -214,11 +214,12 @@ def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     monkeypatch.setattr(refine, "register", recording)
     m = mm.match(pair.source, pair.target)
     coarse = [r for r in runs if r[1] is None]
-    assert [r[0] > 0 for r in coarse] == [True, False, True, True]
+    assert [r[0] > 0 for r in coarse] == [True, False, True, True, True]
     n2 = pair.target.n
-    assert [r[4] for r in coarse] == [n2, n2, n2, n2 * (1 + SEGMENT_POINTS)]
-    assert coarse[3][2] == min(coarse[0][3], coarse[2][3])
-    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(coarse[3][3]) * frame_of(pair.target.points).scale)
+    assert [r[4] for r in coarse] == [n2, n2, n2] + [n2 * (1 + SEGMENT_POINTS)] * 2
+    assert (coarse[3][2], coarse[4][2]) == (coarse[0][3], coarse[2][3])
+    kept = min(coarse[3][3], coarse[4][3])
+    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(kept) * frame_of(pair.target.points).scale)
 
 
 def test_posterior_survives_a_tiny_variance():

@@ -20,7 +20,8 @@ matched by ModalMorph (defaults) and by the peers (default: nearest point after 
 scaling, pycpd rigid and affine, probreg's rigid GMMReg, open3d's
 point-to-plane ICP; ``--peers`` takes their names in ``bench/peers.py``), scored by ``Case.score`` (precision within 1.5
 median target spacings).  Printed: one row per case, then a summary: cases where ModalMorph is at
-least as precise as the best peer, its losses by more than 0.05, the median of each method.
+least as precise as the best peer, its losses by more than 0.05, the median and the sum of each
+method's precision.
 """
 from __future__ import annotations
 
@@ -94,7 +95,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--count", type=int, default=40)
     parser.add_argument("--seed", type=int, default=2026)
-    parser.add_argument("--peers", nargs="+", default=list(DEFAULT_PEERS), choices=sorted(P.PEERS))
+    parser.add_argument("--peers", nargs="*", default=list(DEFAULT_PEERS), choices=sorted(P.PEERS),
+                        help="peers to run beside ModalMorph (none: ModalMorph alone)")
     args = parser.parse_args()
     P.preimport()
     methods = ["modalmorph"] + list(args.peers)
@@ -115,7 +117,7 @@ def main() -> None:
             row[peer] = case.score(peer_positions(case, peer)[0])["precision"]
         for m in methods:
             scores[m].append(row[m])
-        gap = row["modalmorph"] - max(row[p] for p in args.peers)
+        gap = row["modalmorph"] - max([row[p] for p in args.peers], default=0.0)
         gaps.append((gap, case.name))
         print(f"| {case.name} | " + " | ".join(f"{row[m]:.3f}" for m in methods)
               + f" | {seconds:.2f} | {gap:+.3f} |", flush=True)
@@ -126,6 +128,7 @@ def main() -> None:
           f"{len(g)} cases; behind it by more than 0.05 on {np.count_nonzero(g < -0.05)}: "
           + (", ".join(f"{n} ({x:+.3f})" for x, n in sorted(gaps) if x < -0.05) or "none"))
     print("median precision: " + ", ".join(f"{m} {np.median(scores[m]):.3f}" for m in methods))
+    print("sum of precision: " + ", ".join(f"{m} {np.sum(scores[m]):.3f}" for m in methods))
 
 
 if __name__ == "__main__":

@@ -120,13 +120,14 @@ def main() -> None:
         gap = row["modalmorph"] - max([row[p] for p in args.peers], default=0.0)
         gaps.append((gap, case.name))
         print(f"| {case.name} | " + " | ".join(f"{row[m]:.3f}" for m in methods)
-              + f" | {seconds:.2f} | {gap:+.3f} |", flush=True)
+              + f" | {seconds:.2f} | {f'{gap:+.3f}' if args.peers else '-'} |", flush=True)
     if not gaps:
         return
     g = np.array([x for x, _ in gaps])
-    print(f"\nModalMorph at least as precise as the best peer on {np.count_nonzero(g >= 0)} of "
-          f"{len(g)} cases; behind it by more than 0.05 on {np.count_nonzero(g < -0.05)}: "
-          + (", ".join(f"{n} ({x:+.3f})" for x, n in sorted(gaps) if x < -0.05) or "none"))
+    if args.peers:
+        print(f"\nModalMorph at least as precise as the best peer on {np.count_nonzero(g >= 0)} of "
+              f"{len(g)} cases; behind it by more than 0.05 on {np.count_nonzero(g < -0.05)}: "
+              + (", ".join(f"{n} ({x:+.3f})" for x, n in sorted(gaps) if x < -0.05) or "none"))
     print("median precision: " + ", ".join(f"{m} {np.median(scores[m]):.3f}" for m in methods))
     print("sum of precision: " + ", ".join(f"{m} {np.sum(scores[m]):.3f}" for m in methods))
 

@@ -4,7 +4,7 @@
 
 For every 3D ground-truth case of ``bench/cases.py`` (run ``sh bench/setup.sh`` first for the
 cortical ones): the source triangles that the true positions of the source's vertices turn over
-(the test of the morph's metrics, :func:`modalmorph.dynamics.quality.flipped_triangles`: a
+(the test of the morph's metrics, :func:`modalmorph.dynamics.quality.frame_flipped_mask`: a
 triangle's normal against the source's turned by the Kabsch rotation onto the positions), those
 that ``modalmorph.match``'s positions (the fold-free goals the morph drives to) turn over, the
 flips both share, and the most elongated flipped triangle of each, as its longest edge over its
@@ -25,22 +25,13 @@ sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "bench"))
 
 import modalmorph as mm  # noqa: E402
-from modalmorph.dynamics.quality import frame_flipped_triangles  # noqa: E402
-from modalmorph.geometry import proper_rotations, triangle_normals  # noqa: E402
+from modalmorph.dynamics.quality import frame_flipped_mask  # noqa: E402
 from cases import CaseUnavailable, case, case_names  # noqa: E402
 
 
 def flipped_set(positions: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Indices of the triangles (t, 3) of ``source`` (n, 3) that ``positions`` (n, 3) turn over:
-    the morph metrics' test (its count is checked against theirs) for each triangle."""
-    turn = proper_rotations(((positions - positions.mean(axis=0)).T
-                             @ (source - source.mean(axis=0)))[None])[0]
-    facing = np.sum(triangle_normals(positions, triangles)
-                    * (triangle_normals(source, triangles) @ turn.T), axis=1)
-    oriented = np.sum(triangle_normals(source, triangles) ** 2, axis=1) > 0
-    bad = np.flatnonzero(oriented & (facing <= 0))
-    assert len(bad) == frame_flipped_triangles(positions[None], source, triangles)[0]
-    return bad
+    """Indices of the triangles (t, 3) of ``source`` (n, 3) that ``positions`` (n, 3) turn over."""
+    return np.flatnonzero(frame_flipped_mask(positions[None], source, triangles)[0])
 
 
 def elongation(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:

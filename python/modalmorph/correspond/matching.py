@@ -273,8 +273,8 @@ def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, re
     stopped (that Z's assignment first), up to ``iterations`` in all.  ``tree``: a cKDTree of X1
     for the start's nearest points (built when None; the starts of one matching share one)."""
     dim = X1.shape[1]
-    turned = np.matmul(rotation.T, F2)                  # the target's features in the source's frame
     if resume is None:
+        turned = np.matmul(rotation.T, F2)              # the target's features in the source's frame
         # Start: each target node paired with the nearest source node once turned by ``rotation``.
         _, i0 = (cKDTree(X1) if tree is None else tree).query(X2 @ rotation)
         j0 = np.arange(X2.shape[0])

@@ -170,11 +170,10 @@ def _dense_gaussians(Y: np.ndarray, Z: np.ndarray, scale: float,
     rounding differs from the matrix product's.
     """
     n1, n2 = Y.shape[0], Z.shape[0]
-    turned = None if normals is None else normals[0].T
+    turned, nz = (None, None) if normals is None else (normals[0].T, normals[1])
     rows = max(2, POSTERIOR_BLOCK // max(n1, 1))
     if rows >= n2:
-        return _gaussian_rows(Y, Z, scale, None if normals is None else normals[1], turned,
-                              np.empty((n2, n1)))
+        return _gaussian_rows(Y, Z, scale, nz, turned, np.empty((n2, n1)))
     g, top, total = np.empty((n2, n1)), np.empty(n2), np.empty(n2)
     bounds = list(range(0, n2, rows)) + [n2]
     if bounds[-1] - bounds[-2] == 1:
@@ -182,8 +181,8 @@ def _dense_gaussians(Y: np.ndarray, Z: np.ndarray, scale: float,
     for start, stop in zip(bounds[:-1], bounds[1:]):
         block = slice(start, stop)
         _, top[block], total[block] = _gaussian_rows(Y, Z[block], scale,
-                                                     None if normals is None else normals[1][block],
-                                                     turned, g[block])
+                                                     None if nz is None else nz[block], turned,
+                                                     g[block])
     return g, top, total
 
 
@@ -436,7 +435,7 @@ def spread_variance(Y: np.ndarray, Z: np.ndarray) -> float:
 def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
                       start: Similarity, normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
                       between: Optional[tuple[np.ndarray, np.ndarray]] = None,
-                      **options) -> Registration:
+                      samples: Optional[dict] = None, **options) -> Registration:
     """:func:`register` of every source vertex V1 (n1, dim) onto the target vertices V2 (n2, dim).
 
     Started from ``start`` (the similarity fitted to the modal matches, or the given orientation
@@ -454,9 +453,12 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     normalised target frame) or None.  When the whole target is the coarse one, both paths
     then continue against the vertices and those points together, so that the source settles
     on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept.
-    ``options`` are those of :func:`register`.
+    ``samples``: a dict the caller keeps to share the farthest-point samples between
+    registrations of the same V1 and V2 (filled here; None: not kept).  ``options`` are those of
+    :func:`register`.
     """
-    c1, c2 = _samples(V1, COARSE_POINTS), _samples(V2, COARSE_POINTS)
+    samples = {} if samples is None else samples
+    c1, c2 = _shared_samples(samples, V1, V2, COARSE_POINTS)
     X, Z = V1[c1], V2[c2]
     pick = (lambda a, b: None) if normals is None else (lambda a, b: (normals[0][a], normals[1][b]))
     coarse = dict(options, neighbours=None, normals=pick(c1, c2))
@@ -481,7 +483,7 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     iterations = sum(r.iterations for r in runs)
     reg = replace(reg, iterations=iterations)
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
-        f1, f2 = _samples(V1, FIT_POINTS), _samples(V2, FIT_POINTS)
+        f1, f2 = _shared_samples(samples, V1, V2, FIT_POINTS)
         reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
                        **dict(options, normals=pick(f1, f2)))
         iterations += reg.iterations
@@ -509,3 +511,11 @@ def _two_paths(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, s
 def _samples(points: np.ndarray, m: int):
     """All rows (a slice) when there are at most m, else a farthest-point sample of m."""
     return slice(None) if points.shape[0] <= m else farthest_point_sample(points, m)
+
+
+def _shared_samples(samples: dict, V1: np.ndarray, V2: np.ndarray, m: int) -> tuple:
+    """:func:`_samples` of V1 and of V2 with m points each, taken from ``samples`` (keyed by m)
+    when an earlier registration of the same shapes drew them, else drawn and kept there."""
+    if m not in samples:
+        samples[m] = (_samples(V1, m), _samples(V2, m))
+    return samples[m]

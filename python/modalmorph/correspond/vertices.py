@@ -114,11 +114,12 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     n1, n2 = vertex_normals(source), vertex_normals(target)
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
-    reg = register_vertices(V1, V2, Phi, lam, start, normals, between)
+    samples: dict = {}                     # the farthest-point samples, drawn once for both runs
+    reg = register_vertices(V1, V2, Phi, lam, start, normals, between, samples=samples)
     if (informative and given_index is not None and V1.shape[1] == 3
             and np.count_nonzero(given_index >= 0) > V1.shape[1]):
         other = register_vertices(V1, V2, Phi, lam, _matched_similarity(V1, V2, given_index),
-                                  normals, between)
+                                  normals, between, samples=samples)
         iterations = reg.iterations + other.iterations
         if not reg.sigma2 < (1.0 - TURNED_MARGIN) * other.sigma2:
             reg, chosen = other, "modal matches from the given orientation (the turned start's " \

@@ -187,10 +187,18 @@ def flipped_triangles(points: np.ndarray, source: np.ndarray, triangles: np.ndar
 
 def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     """:func:`flipped_triangles` of every frame (F, n, 3), an (F,) int array."""
+    return np.count_nonzero(frame_flipped_mask(frames, source, triangles), axis=1).astype(np.int64)
+
+
+def frame_flipped_mask(frames: np.ndarray, source: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Which triangles (t, 3) each frame (F, n, 3) turns inside out (the test of
+    :func:`flipped_triangles`), an (F, t) bool array; a triangle degenerate in the source has no
+    orientation and is never flipped."""
     triangles = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     frames = np.asarray(frames, dtype=np.float64)
+    flipped = np.zeros((len(frames), len(triangles)), dtype=bool)
     if not len(triangles):
-        return np.zeros(len(frames), dtype=np.int64)
+        return flipped
     source = np.asarray(source, dtype=np.float64)
     n0 = triangle_normals(source, triangles)
     ok = np.sum(n0 * n0, axis=1) > 0                     # degenerate in the source: no orientation
@@ -199,7 +207,8 @@ def frame_flipped_triangles(frames: np.ndarray, source: np.ndarray, triangles: n
                                        centred))
     turned = np.einsum("fab,tb->fta", turns, n0[ok])
     facing = np.sum(triangle_normals(frames, triangles)[:, ok] * turned, axis=2)
-    return np.count_nonzero(facing <= 0, axis=1).astype(np.int64)
+    flipped[:, ok] = facing <= 0
+    return flipped
 
 
 def cell_distances(points: np.ndarray, target: CellLocator, frame: CellLocator,

@@ -222,3 +222,16 @@ def test_a_screened_start_resumes_only_below_the_given_objective(element, monkey
     assert got[-1]["start"] == (1 if element == "axial" else 0)
     if not resumed:
         assert got[-1]["best_turned_objective"] == screened
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), dim=st.sampled_from([2, 3]), m=st.integers(3, 60))
+def test_horn_rotation_is_fit_similarity_rotation_bit_for_bit(seed, dim, m):
+    """The alternation's rotation-only Horn fit is exactly geometry.fit_similarity's rotation
+    (the alternation's matches must not depend on which one it calls)."""
+    from modalmorph.correspond.matching import horn_rotation
+    from modalmorph.geometry import fit_similarity
+    rng = np.random.default_rng(seed)
+    x = rng.normal(size=(m, dim))
+    y = 1.3 * x @ np.linalg.qr(rng.normal(size=(dim, dim)))[0] + rng.normal(scale=0.2, size=(m, dim))
+    assert np.array_equal(horn_rotation(x, y), fit_similarity(x, y).rotation)

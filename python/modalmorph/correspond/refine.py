@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Optional
+from typing import NamedTuple, Optional
 
 import numpy as np
 from scipy.linalg.lapack import dposv
@@ -67,6 +67,19 @@ DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
 MAX_ITERATIONS = 150
 TOLERANCE = 1e-4
+#: Relative change of sigma^2 per iteration below which the EM is extrapolated after every two
+#: plain iterations (:func:`_extrapolated`, SQUAREM).  Only the slow tail is extrapolated: while
+#: sigma^2 still falls fast the EM is annealing, choosing its basin, and must not be hurried.
+#: On the drawn sweep's cases (bench/bench_sweep.py, seeds 2026 and 7) 1e-2 cut the EM
+#: iterations by 34 % on the contours and 25 % on the surfaces at the same precision (sums 17.06
+#: -> 17.03 and 16.44 -> 16.49 on the contours, 28.28 -> 28.29 and 26.57 -> 26.64 on the
+#: surfaces); 3e-2 cut a few more and lost 0.06-0.57 on the contours.  0 turns it off.
+ACCELERATION_ONSET = 1e-2
+#: Largest extrapolation factor |a| at first, and its growth after a capped jump was kept (its
+#: shrinking after a rejected one), as in Varadhan and Roland's scheme: a long straight tail (a
+#: contour sliding slowly along its target) is crossed in a few jumps, a bent one in small ones.
+EXTRAPOLATION_LIMIT = 4.0
+EXTRAPOLATION_GROWTH = 4.0
 #: Farthest-point samples per shape of the coarse EM (exact posterior, O(m^2) per iteration), and
 #: of the fine EM on larger shapes (k-nearest posterior).  The r + 7 parameters of the motion are
 #: determined many times over by a thousand points; the fine stage settles them at the spacing
@@ -329,7 +342,8 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
              stiffness: float = STIFFNESS, iterations: int = MAX_ITERATIONS,
              tolerance: float = TOLERANCE,
              normals: Optional[tuple[np.ndarray, np.ndarray]] = None,
-             kappa: float = NORMAL_CONCENTRATION, spin: float = 0.0) -> Registration:
+             kappa: float = NORMAL_CONCENTRATION, spin: float = 0.0,
+             accelerate: float = ACCELERATION_ONSET) -> Registration:
     """EM registration of source points X onto target points Z.
 
     Parameters
@@ -362,24 +376,29 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         Concentration rho >= 0 of a von Mises-Fisher prior on the rotation about the start's,
         log p(R) = rho N_P tr(R^T R_start) (dimensionless per unit posterior mass; 0: none; see
         :data:`SPIN_PRIOR`).
+    accelerate : float
+        Relative change of sigma^2 per iteration below which the iterations are extrapolated
+        (see :data:`ACCELERATION_ONSET`; 0: plain EM).  An extrapolation costs one iteration, which
+        is counted.
 
     Returns
     -------
     Registration
     """
     n1, dim = X.shape
-    sim = start
     w = np.zeros(Phi.shape[2]) if weights is None else np.asarray(weights, dtype=np.float64)
     sigma2 = max(float(sigma2), SIGMA2_FLOOR)
     U = displaced(X, Phi, w)
-    Y = sim.apply(U)
+    state = _State(start, w, U, start.apply(U), sigma2)
     zz = squared_lengths(Z)
-    iteration = 0
-    for iteration in range(1, iterations + 1):
+
+    def step(current: _State) -> Optional[_State]:
+        """One EM iteration from ``current`` (None: the posterior lost all its mass)."""
+        sim, w, U, Y, sigma2 = current
         turned = None if normals is None else (normals[0] @ sim.rotation.T, normals[1])
         P1, PZ, pzz, n_p = e_step(Y, Z, sigma2, outlier, neighbours, turned, kappa, zz)
         if n_p <= 1e-12:
-            break
+            return None
         # The prior log p(R) = spin N_P tr(R^T R0) against the data term's (s / sigma^2) tr(R^T C):
         # in C's units its concentration is spin N_P sigma^2 / s.
         prior = None if spin <= 0 else (start.rotation, spin * n_p * sigma2 / sim.scale)
@@ -390,14 +409,98 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         Y = sim.apply(U)
         # sigma^2 = sum_ij P_ij |z_j - y_i|^2 / (N_P d), expanded over the new Y.
         residual = pzz - 2.0 * float(np.add.reduce(PZ * Y, axis=None)) + float(P1 @ squared_lengths(Y))
-        new = max(residual / (n_p * dim), SIGMA2_FLOOR)
-        done = abs(new - sigma2) <= tolerance * sigma2
-        sigma2 = new
-        if done:
+        return _State(sim, w, U, Y, max(residual / (n_p * dim), SIGMA2_FLOOR))
+
+    iteration = 0
+    limit = EXTRAPOLATION_LIMIT
+    history = [state]                     # consecutive plain iterations since the last extrapolation
+    while iteration < iterations:
+        new = step(state)
+        if new is None:
             break
+        iteration += 1
+        previous, state = state, new
+        change = abs(state.sigma2 - previous.sigma2)
+        if change <= tolerance * previous.sigma2:
+            break
+        history = history[-2:] + [state]
+        if len(history) < 3 or change > accelerate * previous.sigma2 or iteration == iterations:
+            continue
+        jumped, capped = _extrapolated(history, X, Phi, limit)
+        history = [state]
+        if jumped is None:
+            continue
+        landed = step(jumped)
+        iteration += 1
+        if landed is None:
+            continue
+        # The jump is kept when it lands nearer a fixed point than the plain iterations had come:
+        # its own step is shorter than their last one.
+        if _step_length(jumped, landed) < _step_length(previous, state):
+            converged = abs(landed.sigma2 - jumped.sigma2) <= tolerance * jumped.sigma2
+            state = history[0] = landed
+            limit *= EXTRAPOLATION_GROWTH if capped else 1.0
+            if converged:
+                break
+        else:
+            limit = max(EXTRAPOLATION_LIMIT, limit / EXTRAPOLATION_GROWTH)
+    sim, w, _, Y, sigma2 = state
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     return Registration(positions=Y, similarity=sim, weights=w, sigma2=sigma2,
                         outlier_constant=c, iterations=iteration)
+
+
+class _State(NamedTuple):
+    """One EM iterate of :func:`register`: s R t, w, the deformed source X + Phi w, the registered
+    points y and sigma^2."""
+
+    similarity: Similarity
+    weights: np.ndarray
+    deformed: np.ndarray
+    positions: np.ndarray
+    sigma2: float
+
+
+def _parameters(state: _State) -> np.ndarray:
+    """theta of an EM iterate: s R (row by row), t, w and log sigma^2, one vector."""
+    sim = state.similarity
+    return np.concatenate([(sim.scale * sim.rotation).ravel(), sim.translation, state.weights,
+                           [math.log(state.sigma2)]])
+
+
+def _step_length(before: _State, after: _State) -> float:
+    """|theta_after - theta_before| (:func:`_parameters`): how far one EM iteration moved."""
+    return float(np.linalg.norm(_parameters(after) - _parameters(before)))
+
+
+def _extrapolated(history: list, X: np.ndarray, Phi: np.ndarray,
+                  limit: float) -> tuple[Optional[_State], bool]:
+    """The squared extrapolation (SQUAREM; Varadhan and Roland, 2008) of three consecutive EM
+    iterates theta_0, theta_1, theta_2 (``history``, :class:`_State`): with r = theta_1 - theta_0
+    and v = theta_2 - 2 theta_1 + theta_0, theta' = theta_0 - 2 a r + a^2 v, a = -|r| / |v|
+    (at most -1; a = -1 is theta_2).  theta holds s R (a dim x dim matrix), t, w and log sigma^2;
+    s R is taken back to a scaled rotation by its polar factor.  |a| is capped at
+    :data:`EXTRAPOLATION_LIMIT`.  None when the steps do not bend (v = 0) or the extrapolation is
+    not a finite, positively scaled similarity."""
+    t0, t1, t2 = (_parameters(h) for h in history)
+    r, v = t1 - t0, t2 - 2.0 * t1 + t0
+    nv = float(np.linalg.norm(v))
+    if not nv > 0.0:
+        return None, False
+    a = min(-float(np.linalg.norm(r)) / nv, -1.0)
+    capped = a < -limit
+    a = max(a, -limit)
+    theta = t0 - 2.0 * a * r + a * a * v
+    dim = X.shape[1]
+    A = theta[:dim * dim].reshape(dim, dim)
+    R = rotation_of(A)
+    scale = float(np.add.reduce(R * A, axis=None)) / dim
+    if not (np.all(np.isfinite(theta)) and scale > 0.0):
+        return None, False
+    w = theta[dim * dim + dim:-1]
+    sim = Similarity(rotation=R, scale=scale, translation=theta[dim * dim:dim * dim + dim])
+    U = displaced(X, Phi, w)
+    return _State(sim, w, U, sim.apply(U), max(math.exp(theta[-1]), SIGMA2_FLOOR)), capped
 
 
 def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional[np.ndarray] = None,

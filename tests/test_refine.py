@@ -303,6 +303,70 @@ def test_register_recovers_a_modal_displacement_exactly(neighbours):
     np.testing.assert_allclose(reg.weights, w_true, atol=1e-3)
 
 
+def _scaled_turn(a: float, b: float) -> np.ndarray:
+    """The 2D scaled rotation [[a, -b], [b, a]] (scaled rotations are a linear space in 2D)."""
+    return np.array([[a, -b], [b, a]])
+
+
+@settings(max_examples=40, deadline=None)
+@given(rho=st.floats(0.3, 0.995), seed=st.integers(0, 2**16))
+def test_extrapolation_lands_on_the_limit_of_a_geometric_tail(rho, seed):
+    """Iterates theta_k = theta* + rho^k d (the linear tail of an EM) are extrapolated onto theta*
+    (SQUAREM is exact there) when the factor is free, and only part of the way, flagged as capped,
+    when it is limited below 1 / (1 - rho)."""
+    rng = np.random.default_rng(seed)
+    X, Phi = rng.standard_normal((5, 2)), rng.standard_normal((5, 2, 3))
+    star, d = rng.standard_normal(2 + 2 + 3 + 1), rng.standard_normal(2 + 2 + 3 + 1)
+    star[0] = 1.0 + abs(star[0])                                     # a positive scale at the limit
+
+    def state(theta):
+        A = _scaled_turn(theta[0], theta[1])
+        scale = float(np.hypot(theta[0], theta[1]))
+        sim = Similarity(A / scale, scale, theta[2:4])
+        U = refine.displaced(X, Phi, theta[4:7])
+        return refine._State(sim, theta[4:7], U, sim.apply(U), float(np.exp(theta[7])))
+
+    history = [state(star + 0.01 * rho ** k * d) for k in range(3)]
+    jumped, capped = refine._extrapolated(history, X, Phi, np.inf)
+    assert not capped
+    want = state(star)
+    assert jumped.similarity.scale == pytest.approx(want.similarity.scale, rel=1e-7)
+    np.testing.assert_allclose(jumped.similarity.rotation, want.similarity.rotation, atol=1e-7)
+    np.testing.assert_allclose(jumped.weights, want.weights, atol=1e-7)
+    np.testing.assert_allclose(jumped.positions, want.positions, atol=1e-6)
+    assert jumped.sigma2 == pytest.approx(want.sigma2, rel=1e-7)
+    if 1.0 / (1.0 - rho) > 2.0:
+        limited, capped = refine._extrapolated(history, X, Phi, 2.0)
+        assert capped
+        # theta_0 - 2 a r + a^2 v at a = -2: 8 plain steps' worth of the way to the limit.
+        np.testing.assert_allclose(refine._parameters(limited), refine._parameters(state(
+            star + 0.01 * d * (1 + 4 * (rho - 1) + 4 * (rho - 1) ** 2))), atol=1e-9)
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_accelerated_em_reaches_the_plain_ems_fit_in_fewer_iterations(element):
+    """A real contour (Sunnybrook HF slice 3 ED -> ES at paper size, embedded CC0 data) and its EM
+    paths from the modal start, run to a tight tolerance: the extrapolated EM ends where the plain
+    one does (sigma^2 within 1e-4, positions within 1e-3 of a node spacing) in half the
+    iterations or fewer."""
+    c = _case("sunnybrook-hf-s3-paper")
+    S, T = (frame_of(s.points).apply(s.points) for s in (c.source, c.target))
+    model = mm.match(c.source, c.target, element=element, refine="none")
+    m = model.target_index >= 0
+    start = fit_similarity(S[m], T[model.target_index[m]])
+    Phi, lam = refine.vertex_basis(gaussian_modes(S, 0.4, MAT), refine.DEFORMATION_MODES, S)
+    sigma2 = refine.spread_variance(start.apply(S), T)
+    plain = refine.register(S, T, Phi, lam, start, sigma2, neighbours=None, accelerate=0.0,
+                            iterations=2000, tolerance=1e-7)
+    fast = refine.register(S, T, Phi, lam, start, sigma2, neighbours=None, iterations=2000,
+                           tolerance=1e-7)
+    spacing = np.median(np.linalg.norm(np.diff(T, axis=0), axis=1))
+    assert fast.sigma2 == pytest.approx(plain.sigma2, rel=1e-4)
+    assert np.max(np.linalg.norm(fast.positions - plain.positions, axis=1)) < 1e-3 * spacing
+    # Measured: 56 against 305 iterations (Sclaroff's start), 61 against 232 (bars').
+    assert fast.iterations < 0.5 * plain.iterations, (fast.iterations, plain.iterations)
+
+
 # ----------------------------------------------------------------------------- orientation rule
 
 def test_near_symmetric_axes_are_found_from_the_principal_variances():

@@ -438,7 +438,8 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         # its own step is shorter than their last one.
         if _step_length(jumped, landed) < _step_length(previous, state):
             converged = abs(landed.sigma2 - jumped.sigma2) <= tolerance * jumped.sigma2
-            state = history[0] = landed
+            state = landed
+            history = [state]
             limit *= EXTRAPOLATION_GROWTH if capped else 1.0
             if converged:
                 break
@@ -479,9 +480,10 @@ def _extrapolated(history: list, X: np.ndarray, Phi: np.ndarray,
     iterates theta_0, theta_1, theta_2 (``history``, :class:`_State`): with r = theta_1 - theta_0
     and v = theta_2 - 2 theta_1 + theta_0, theta' = theta_0 - 2 a r + a^2 v, a = -|r| / |v|
     (at most -1; a = -1 is theta_2).  theta holds s R (a dim x dim matrix), t, w and log sigma^2;
-    s R is taken back to a scaled rotation by its polar factor.  |a| is capped at
-    :data:`EXTRAPOLATION_LIMIT`.  None when the steps do not bend (v = 0) or the extrapolation is
-    not a finite, positively scaled similarity."""
+    s R is taken back to a scaled rotation by its polar factor.  |a| is capped at ``limit``.
+    Returns the extrapolated iterate and whether the cap cut its factor; (None, False) when the
+    steps do not bend (v = 0) or the extrapolation is not a finite, positively scaled
+    similarity."""
     t0, t1, t2 = (_parameters(h) for h in history)
     r, v = t1 - t0, t2 - 2.0 * t1 + t0
     nv = float(np.linalg.norm(v))
@@ -491,16 +493,19 @@ def _extrapolated(history: list, X: np.ndarray, Phi: np.ndarray,
     capped = a < -limit
     a = max(a, -limit)
     theta = t0 - 2.0 * a * r + a * a * v
+    if not np.all(np.isfinite(theta)):
+        return None, False
     dim = X.shape[1]
     A = theta[:dim * dim].reshape(dim, dim)
     R = rotation_of(A)
     scale = float(np.add.reduce(R * A, axis=None)) / dim
-    if not (np.all(np.isfinite(theta)) and scale > 0.0):
+    if not scale > 0.0:
         return None, False
     w = theta[dim * dim + dim:-1]
     sim = Similarity(rotation=R, scale=scale, translation=theta[dim * dim:dim * dim + dim])
     U = displaced(X, Phi, w)
-    return _State(sim, w, U, sim.apply(U), max(math.exp(theta[-1]), SIGMA2_FLOOR)), capped
+    sigma2 = max(math.exp(min(float(theta[-1]), 700.0)), SIGMA2_FLOOR)
+    return _State(sim, w, U, sim.apply(U), sigma2), capped
 
 
 def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional[np.ndarray] = None,

@@ -165,7 +165,9 @@ def test_real_slices_keep_their_scanner_orientation(element):
     frame: the matched positions' rotation stays small.  Sclaroff's element: the similarity-first
     path alone turned them by 40 and 29 degrees before its rotation prior (now 6 and 12).  Bars:
     their uninformative modal matches (objective 0.98) turned them by 48 and 19 degrees as the
-    registration's start (now 16 and 7, from the given orientation)."""
+    registration's start (now 16 and 7, from the given orientation).  The third contour path (no
+    rotation prior), kept by sigma^2 alone, turned them by 41 and 30 (Sclaroff) and 39 and 28
+    degrees (bars); its fit needs too much deformation here to be kept (CONGRUENT_ENERGY)."""
     from importlib import resources
     pytest.importorskip("vtkmodules")
     from modalmorph.io.vtkio import read_polydata, shape_from_polydata
@@ -198,9 +200,11 @@ def test_segment_points_lie_on_the_segments_with_their_normals():
 
 
 def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
-    """register_vertices runs the free-mode path and the similarity-first path from the start,
-    continues each against the whole contour (its vertices and the points between them) from its
-    own sigma^2, and keeps the continuation with the smaller sigma^2 there (each run recorded)."""
+    """register_vertices runs the free-mode path, the similarity-first path and the similarity
+    without a rotation prior then the modes from the start, continues each against the whole
+    contour (its vertices and the points between them) from its own sigma^2, and keeps the
+    continuation of the first two with the smaller sigma^2 there (each run recorded; the third,
+    measured at a sigma^2 1.000001 times theirs on this contour, is not kept)."""
     from modalmorph.correspond.normals import SEGMENT_POINTS
     pair = synthetic.contour_pair(seed=0)
     runs = []
@@ -214,11 +218,12 @@ def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     monkeypatch.setattr(refine, "register", recording)
     m = mm.match(pair.source, pair.target)
     coarse = [r for r in runs if r[1] is None]
-    assert [r[0] > 0 for r in coarse] == [True, False, True, True, True]
+    assert [r[0] > 0 for r in coarse] == [True, False, True, False, True, True, True, True]
     n2 = pair.target.n
-    assert [r[4] for r in coarse] == [n2, n2, n2] + [n2 * (1 + SEGMENT_POINTS)] * 2
-    assert (coarse[3][2], coarse[4][2]) == (coarse[0][3], coarse[2][3])
-    kept = min(coarse[3][3], coarse[4][3])
+    assert [r[4] for r in coarse] == [n2] * 5 + [n2 * (1 + SEGMENT_POINTS)] * 3
+    assert (coarse[5][2], coarse[6][2], coarse[7][2]) == (coarse[0][3], coarse[2][3], coarse[4][3])
+    assert coarse[3][2] == coarse[0][2] and coarse[4][2] == coarse[3][3]
+    kept = min(coarse[5][3], coarse[6][3])
     assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(kept) * frame_of(pair.target.points).scale)
 
 
@@ -488,6 +493,38 @@ def test_near_circular_contour_turned_20_degrees_does_not_slide():
     c = _case("sunnybrook-hf-s3")
     score = c.score(mm.match(c.source, c.target).positions)
     assert score["matched"] == 1.0 and score["precision"] >= 0.95
+
+
+def test_congruent_contour_turned_20_degrees_is_not_held_at_its_start():
+    """Sunnybrook HF slice 8 ED (CC0, embedded), 76 -> 63 points, slightly warped, turned 20 deg
+    (drawn as case 8 of ``bench/bench_sweep.py --seed 22``, parameters rounded): the registration
+    starts from the given orientation, and the rotation prior of the similarity-first path held it
+    there (precision 0.00); the third path, without that prior, fits nearly undeformed and better,
+    and is kept (measured 1.00)."""
+    pytest.importorskip("vtkmodules")
+    import cases
+    full = cases.sunnybrook_contour("SC-HF-I-07", 8, "ED")
+    c = cases.contour_case("turned", full, 76, 63, cases.Warp(bend=0.011, amplitude=0.056, seed=2108352602),
+                           cases.Pose(angle_deg=20.0, scale=1.04, shift=0.1, seed=2108352602), (0.53, 0.05),
+                           "Sunnybrook contour", cases.SUNNYBROOK_DATA, symmetric=True)
+    m = mm.match(c.source, c.target)
+    score = c.score(m.positions)
+    assert score["matched"] == 1.0 and score["precision"] >= 0.95
+
+
+@pytest.mark.parametrize("energy, ratio, kept", [(0.001, 0.99, "free"), (0.001, 0.999, "held"),
+                                                 (0.002, 0.5, "held")])
+def test_third_contour_path_is_kept_only_when_congruent_and_clearly_better(energy, ratio, kept):
+    """_kept returns the path without a rotation prior only when its elastic energy w^T Lambda w
+    is below CONGRUENT_ENERGY and its sigma^2 below (1 - FREE_SPIN_MARGIN) of the other's."""
+    lam = np.array([1.0, 4.0])
+    sim = Similarity(np.eye(2), 1.0, np.zeros(2))
+    make = lambda w, s2: refine.Registration(np.zeros((3, 2)), sim, np.asarray(w), s2, 0.1, 1)  # noqa: E731
+    held = make([0.0, 0.0], 1e-3)
+    free = make([np.sqrt(energy / 2), np.sqrt(energy / 8)], ratio * 1e-3)   # w^T Lambda w = energy
+    assert refine.CONGRUENT_ENERGY == 0.0015 and refine.FREE_SPIN_MARGIN == 0.005
+    got = refine._kept(held, free, lam, refine.FREE_SPIN_MARGIN, refine.CONGRUENT_ENERGY)
+    assert got is (free if kept == "free" else held)
 
 
 def test_near_symmetric_ventricle_keeps_the_given_orientation():

@@ -62,6 +62,36 @@ SPIN_PRIOR = 10.0
 #: Sunnybrook HF slices 1, 2 and 4 with bars, 16, 22 and 7 degrees before): 0 gives 0.83 / 0.95
 #: but turns those slices 25, 33 and 19 degrees; 1,000 gives 0.82 / 0.94 and 16, 22 and 7.
 ONWARD_SPIN = 1000.0
+#: A contour's third path leaves the start by the similarity alone without a rotation prior, then
+#: releases the modes, and continues against the whole contour as the other two do
+#: (:func:`register_vertices`); it replaces the better of those only when its fit there is nearly
+#: undeformed (:data:`CONGRUENT_ENERGY`) and its sigma^2 lower by more than this fraction.  Why the
+#: path: the modal start of a contour turned 12-27 degrees can be 10-25 degrees short, and
+#: :data:`SPIN_PRIOR` holds it there (``bench/bench_sweep.py`` draws: precision 0.00-0.46 where
+#: rigid CPD reaches 0.64-1.00).  Why not sigma^2 alone: on the real one-frame Sunnybrook ED -> ES
+#: slices the path's unprompted turn fits better still (HF slices 1, 2 and 4: sigma^2 13-38 % lower
+#: for turns of 30-51 degrees; the drawn wins 1-23 %), so at every margin tried (0, 2, 5, 10, 20 %)
+#: one turned 45 degrees further (13-28 of the 64 runs of both elements and directions by more than
+#: a degree), while 20 % gave up every gain of seeds 2026 and 7.  With the energy test, 0.5 % keeps
+#: near-ties out (chosen before the hold-out seeds 21-30, where 0 would have added 0.52: two gains
+#: at ratios 0.995-0.997, one loss of 0.006); 2 % gave up 0.65 (seed 2026) and 1.95 (seeds 21-30)
+#: of the gains below.
+FREE_SPIN_MARGIN = 0.005
+#: Largest elastic energy w^T Lambda w (the prior's quadratic form; Lambda the modes' eigenvalues
+#: over the lowest elastic one; normalised units^2) of the third contour path's final fit at which
+#: it may be kept (:data:`FREE_SPIN_MARGIN`).  The rotation prior guards against a real
+#: deformation, under which sigma^2 prefers the turn that lines the shapes' features up; a pair
+#: congruent up to a similarity and a slight warp has its rotation set by its outline, and there
+#: sigma^2 may decide.  Measured on that fit: the drawn contours it lifts from below 0.5 to 1.00
+#: (sweep seeds 2026, 7, 11-13) have 0.0001-0.0006, every drawn gain there at most 0.0015; the real
+#: one-frame Sunnybrook slices (HF and N, ED -> ES and ES -> ED, Sclaroff's element and bars)
+#: 0.0021 or more, the energy of the lowest mode alone at 4.6 % of the RMS radius.  0.0015 lies
+#: between.  Sum of precision of the drawn contours (the 13 bench cases' five included in the first
+#: two), before -> after: seed 2026 17.03 -> 19.68, seed 7 16.49 -> 17.85, seeds 11-13 39.93 ->
+#: 41.66, and 192 contours of seeds 21-30, drawn after this value was chosen, 164.67 -> 173.73;
+#: none lower, and no real slice's turn changed (``/work/notes/s6/sp_check.py``).  Cost: its three
+#: EM runs, about 40 % more CPU per contour match (``/work/notes/s6/sp_time2.py``).
+CONGRUENT_ENERGY = 0.0015
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.
@@ -551,7 +581,7 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the start sets the basin
     and the data the rest.  Two paths leave the start: the modes free from
     the first step, and the similarity settled first with the modes released from its end; the
-    one with the smaller final sigma^2 is kept.  Coarse to fine: the EM runs with the exact
+    one with the smaller final sigma^2 is kept (contours: a third, see below).  Coarse to fine: the EM runs with the exact
     posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
@@ -560,7 +590,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     between its vertices and their unsigned normals (:func:`modalmorph.correspond.normals.segment_points`,
     normalised target frame) or None.  When the whole target is the coarse one, both paths
     then continue against the vertices and those points together, so that the source settles
-    on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept.
+    on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept;
+    with them a third path, the similarity without a rotation prior and then the modes, replaces
+    it only if it fits nearly undeformed and better (:data:`FREE_SPIN_MARGIN`,
+    :data:`CONGRUENT_ENERGY`).
     ``samples``: a dict the caller keeps to share the farthest-point samples between
     registrations of the same V1 and V2 (filled here; None: not kept).  ``options`` are those of
     :func:`register`.
@@ -584,10 +617,14 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
         dense = dict(coarse, normals=(normals[0][c1], np.vstack([normals[1], between[1]])),
                      spin=ONWARD_SPIN)
         contour = np.vstack([Z, between[0]])
+        free = _free_spin_path(X, Z, Phi[c1], lam, start, coarse)
         candidates = [register(X, contour, Phi[c1], lam, r.similarity, r.sigma2, r.weights, **dense)
-                      for r in candidates]
-        runs += candidates
-    reg = min(candidates, key=lambda r: r.sigma2)
+                      for r in candidates + [free[1]]]
+        runs += free + candidates
+        reg = _kept(min(candidates[:2], key=lambda r: r.sigma2), candidates[2], lam,
+                    FREE_SPIN_MARGIN, CONGRUENT_ENERGY)
+    else:
+        reg = min(candidates, key=lambda r: r.sigma2)
     iterations = sum(r.iterations for r in runs)
     reg = replace(reg, iterations=iterations)
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
@@ -614,6 +651,24 @@ def _two_paths(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, s
     pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=SPIN_PRIOR))
     staged = register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)
     return [direct, pre, staged]
+
+
+def _free_spin_path(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                    start: Similarity, options: dict) -> list[Registration]:
+    """The similarity alone from ``start`` at CPD's sigma^2 without a rotation prior, and the modes
+    released from its end: [similarity only, released]."""
+    sigma2 = spread_variance(start.apply(X), Z)
+    pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=0.0))
+    return [pre, register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)]
+
+
+def _kept(held: Registration, free: Registration, lam: np.ndarray, margin: float,
+          energy: float) -> Registration:
+    """``free`` (the path without a rotation prior) when its elastic energy w^T Lambda w
+    (``lam`` (r,) the modes' eigenvalues over the lowest elastic one) is below ``energy``
+    (normalised units^2) and its sigma^2 below (1 - ``margin``) of ``held``'s, else ``held``."""
+    congruent = float(free.weights @ (lam * free.weights)) < energy
+    return free if congruent and free.sigma2 < (1.0 - margin) * held.sigma2 else held
 
 
 def _samples(points: np.ndarray, m: int):

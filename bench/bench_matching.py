@@ -6,7 +6,9 @@ Per case and element (the paper-size cases of bench/bench_interactive.py, CAP en
 and the synthetic pairs):
 Hungarian assignments per modal match with the screen (``matching.SCREEN_ITERATIONS`` alternations
 per turned start, the best resumed) and with every start run to convergence, and whether both pick
-the same start with the same matches (``docs/correspondence.md`` section 1).  Then one E-step's
+the same start with the same matches (``docs/correspondence.md`` section 1); and the objective of
+the best turned start after the screen, and of that start run to convergence, over the given
+orientation's (a screened start resumes only when already below the given one).  Then one E-step's
 exponential on the coarse posterior at the end of the registration's first path (CAP endocardium
 120 -> 107, the exponents of a late EM): numpy's exp of every entry against ``refine._exp`` (only the
 entries above ``EXP_CUTOFF``), the least process time of N runs (section 2, E-step).
@@ -78,8 +80,15 @@ def screen_row(name, S, T, element):
     want = turned if scores[turned] < (1.0 - matching.ORIENTATION_MARGIN) * scores[0] else 0
     same = (got[-1]["start"] == want and np.array_equal(got[1], full[want][1])
             and np.array_equal(got[2], full[want][2]))
+    # The turned starts' objectives after the screen's alternations, and the best one's when run
+    # to convergence (where its resume would end), each over the given orientation's.
+    cut = [matching._objective(matching.alternate(*args, start, "global", 4.0,
+                                                  matching.SCREEN_ITERATIONS, assign_last=False)[0])
+           for start in matching.start_rotations(models.X1)[1:]]
+    best = 1 + int(np.argmin(cut))
     return (f"| {name} | {element} | {len(scores)} | {screened} | {unscreened} | {got[-1]['start']} | "
-            f"{'yes' if same else '**no**'} |")
+            f"{'yes' if same else '**no**'} | {cut[best - 1] / scores[0]:.3f} | "
+            f"{scores[best] / scores[0]:.3f} |")
 
 
 def late_exponents(S, T) -> np.ndarray:
@@ -119,8 +128,9 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
     print("| pair | element | starts | assignments, screened | every start to convergence | "
-          "start kept | same start and matches |")
-    print("|---|---|---|---|---|---|---|")
+          "start kept | same start and matches | best screened start / given | it converged / "
+          "given |")
+    print("|---|---|---|---|---|---|---|---|---|")
     real = {}
     for name, S, T in pairs():
         real[name] = (S, T)

@@ -130,7 +130,8 @@ def mixed(F2r: np.ndarray, block_maps: list[np.ndarray], runs: list[slice]) -> n
     as one (n dim, p) x (p, p) product.  :func:`aligned` to rounding, with the rotation applied
     once per alignment (the maps are fitted to those turned features) instead of through
     kron(rotation, Q) at every affinity: on the CAP endocardium with bars, 108 x 3 x 32, 45-52
-    against 107 us (in-process, least of 5, load 2-4; /work/notes/s5/pf_alt_parts.py)."""
+    against 107 us (timeit of both on the inputs of one alternation of that match, least of 5
+    repeats, load 2-4)."""
     n, dim, p = F2r.shape
     return (F2r.reshape(n * dim, p) @ block_diagonal(block_maps, runs)).reshape(n, dim, p)
 
@@ -315,7 +316,7 @@ def horn_rotation(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """The rotation of :func:`modalmorph.geometry.fit_similarity` (x, y) (m >= 2 pairs, unweighted),
     bit for bit, without its scale and translation, which the alternation does not use (the same
     centring and cross-covariance; CAP endocardium with bars, about 100 pairs: 56 against 99 us,
-    in-process, least of 5, load about 4; /work/notes/s5/pf_alt_parts.py)."""
+    timeit of both on the pairs of one alternation, least of 5 repeats, load about 4)."""
     a, b = x - x.mean(axis=0), y - y.mean(axis=0)
     return rotation_of(b.T @ a)
 
@@ -343,8 +344,8 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
         if score < best_score:
             best, best_score, best_start = run, score, number
     # A screened start not already below the given orientation resumes in vain: it would need a
-    # further 10 % (ORIENTATION_MARGIN) from its remaining alternations, and on the bench such
-    # runs ended at 0.993-1.068 of the given objective (docs/correspondence.md).
+    # further 10 % (ORIENTATION_MARGIN) from its remaining alternations, and on the pairs of
+    # bench/bench_matching.py such runs end at 0.993-1.028 of the given objective.
     if best_start and best[4] == SCREEN_ITERATIONS and best_score < given_score:
         best = alternate(X1, X2, F1, F2, runs, best[3], rule, max_affinity, MAX_ITERATIONS, resume=best)
         best_score = _objective(best[0])

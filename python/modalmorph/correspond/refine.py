@@ -70,12 +70,12 @@ ONWARD_SPIN = 1000.0
 #: :data:`SPIN_PRIOR` holds it there (``bench/bench_sweep.py`` draws: precision 0.00-0.46 where
 #: rigid CPD reaches 0.64-1.00).  Why not sigma^2 alone: on the real one-frame Sunnybrook ED -> ES
 #: slices the path's unprompted turn fits better still (HF slices 1, 2 and 4: sigma^2 13-38 % lower
-#: for turns of 30-51 degrees; the drawn wins 1-23 %), so at every margin tried (0, 2, 5, 10, 20 %)
-#: one turned 45 degrees further (13-28 of the 64 runs of both elements and directions by more than
-#: a degree), while 20 % gave up every gain of seeds 2026 and 7.  With the energy test, 0.5 % keeps
-#: near-ties out (chosen before the hold-out seeds 21-30, where 0 would have added 0.52: two gains
-#: at ratios 0.995-0.997, one loss of 0.006); 2 % gave up 0.65 (seed 2026) and 1.95 (seeds 21-30)
-#: of the gains below.
+#: for turns of 30-51 degrees; the drawn wins up to 23 %), so at every margin tried (0, 2, 5, 10,
+#: 20 %) one turned 45 degrees further (13-28 of the 64 runs of both elements and directions by
+#: more than a degree), while 20 % gave up every gain of seeds 2026 and 7.  With the energy test,
+#: 0.5 % keeps near-ties out (chosen before the hold-out seeds 21-30, where 0 would have added 0.52:
+#: two gains at ratios 0.995-0.997, one loss of 0.006); 2 % gave up 0.65 (seed 2026) and 1.95
+#: (seeds 21-30) of the gains below.
 FREE_SPIN_MARGIN = 0.005
 #: Largest elastic energy w^T Lambda w (the prior's quadratic form; Lambda the modes' eigenvalues
 #: over the lowest elastic one; normalised units^2) of the third contour path's final fit at which
@@ -89,8 +89,8 @@ FREE_SPIN_MARGIN = 0.005
 #: between.  Sum of precision of the drawn contours (the 13 bench cases' five included in the first
 #: two), before -> after: seed 2026 17.03 -> 19.68, seed 7 16.49 -> 17.85, seeds 11-13 39.93 ->
 #: 41.66, and 192 contours of seeds 21-30, drawn after this value was chosen, 164.67 -> 173.73;
-#: none lower, and no real slice's turn changed (``/work/notes/s6/sp_check.py``).  Cost: its three
-#: EM runs, about 40 % more CPU per contour match (``/work/notes/s6/sp_time2.py``).
+#: none lower, and no real slice's turn changed.  Cost: its three EM runs, 35-40 % more CPU per
+#: contour match.  All of these, and the margins above: ``python bench/bench_contour_paths.py``.
 CONGRUENT_ENERGY = 0.0015
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
@@ -360,8 +360,9 @@ def m_step_modes(X: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sim: Similarit
 def displaced(X: np.ndarray, Phi: np.ndarray, w: np.ndarray) -> np.ndarray:
     """The deformed source x_i + Phi_i w (n, dim) for the basis Phi (n, dim, r) and amplitudes w
     (r,), as one (n dim, r) matrix-vector product: numpy's stacked Phi @ w, a (dim, r) product
-    per point, takes 8-11 us on the CAP endocardium's 120 x 3 x 32 and this 2.4-2.9 (least of 5;
-    /work/notes/s5/pf_mstep_try.py); equal to rounding (2.7e-16 relative there)."""
+    per point, takes 8-11 us on the CAP endocardium's 120 x 3 x 32 and this 2.4-2.9 (timeit of both
+    on that basis with random amplitudes, least of 5 repeats); equal to rounding (2.7e-16 relative
+    there)."""
     n, dim, r = Phi.shape
     return X + (Phi.reshape(n * dim, r) @ w).reshape(n, dim)
 

@@ -1,6 +1,7 @@
 """Real-data benchmark: the Cardiac Atlas Project mean left ventricle, end-diastole to end-systole.
 
     python bench/bench_real.py [--data DIR]
+    python bench/bench_real.py --decimate 600 520 [--peers]   # from bench/.venv for --peers
 
 DIR holds ``merged_ED_endo.vtp`` / ``merged_ES_endo.vtp`` (and ``_epi``), the CAP mean LV surfaces
 with coincident vertices merged (GPL-2, so they are read from where they are, never copied into this
@@ -8,6 +9,14 @@ repository; default ``../shared/data/cap-lv-mean`` beside the checkout).  Vertex
 is the same material point, so the identity is the ground truth.  Printed per surface and element:
 matched count, share matched exactly, median correspondence error (mm), time, and the error of a
 geometric baseline (each ED vertex's nearest ES vertex once both shapes are centred and scaled).
+
+``--decimate N1 N2``: the same pairs in their own frame (no warp, no pose), ED and ES decimated
+independently to N1 and N2 vertices with the truth carried through (``bench/cases.py``'s
+``surface_case``, as in the correspondence benchmark), both directions; printed: precision (a vertex
+is right within 1.5 median target spacings of its true position), median error in spacings and
+CPU seconds for ModalMorph (both elements), nearest point after centring and scaling, and with
+``--peers`` the peers of ``bench/peers.py`` (their packages are in the bench's venv,
+``sh bench/setup.sh``).
 """
 from __future__ import annotations
 
@@ -34,12 +43,53 @@ def baseline_error(S, T) -> float:
     return float(np.median(np.linalg.norm(T.points[j] - T.points, axis=1)))
 
 
+def decimated(data: Path, n1: int, n2: int, peers: bool) -> None:
+    """The ``--decimate`` table (module docstring)."""
+    import os
+
+    os.environ["MODALMORPH_CAP_DATA"] = str(data)
+    sys.path.insert(0, str(REPO / "bench"))
+    import cases as C
+    from bench_correspondence import peer_positions
+    from peers import PEERS
+
+    names = [n for n in PEERS if peers or n.startswith("nearest point")]
+    print("| pair | vertices | method | precision | median error, spacings | CPU s |")
+    print("|---|---|---|---|---|---|")
+    for wall in ("endo", "epi"):
+        ed, tris = C.cap_surface("ED", wall)
+        es, _ = C.cap_surface("ES", wall)
+        for a, b, label in ((ed, es, "ED -> ES"), (es, ed, "ES -> ED")):
+            case = C.surface_case(f"{wall} {label}", a, b, tris, n1, n2, C.Warp(), C.Pose(), "",
+                                  C.CAP_DATA, symmetric=True)
+            rows = []
+            for element in ("sclaroff", "axial"):
+                t0 = time.process_time()
+                positions = mm.match(case.source, case.target, element=element).positions
+                rows.append((f"ModalMorph ({element})", positions, time.process_time() - t0))
+            for name in names:
+                t0 = time.process_time()
+                positions = peer_positions(case, name)[0]
+                rows.append((name, positions, time.process_time() - t0))
+            for name, positions, seconds in rows:
+                score = case.score(positions)
+                print(f"| {wall}cardium {label} | {case.source.n} -> {case.target.n} | {name} | "
+                      f"{score['precision']:.3f} | {score['median_error_spacings']:.2f} | "
+                      f"{seconds:.2f} |", flush=True)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data" / "cap-lv-mean")
+    parser.add_argument("--decimate", type=int, nargs=2, metavar=("N1", "N2"),
+                        help="decimate ED and ES independently to N1 and N2 vertices")
+    parser.add_argument("--peers", action="store_true", help="with --decimate: the peers too")
     args = parser.parse_args()
     if not (args.data / "merged_ED_endo.vtp").is_file():
         print(f"no CAP data in {args.data}; give --data")
+        return
+    if args.decimate:
+        decimated(args.data, *args.decimate, args.peers)
         return
     print("| surface | element | matched | exact | median error mm | nearest-vertex baseline mm | "
           "final mean distance | time s |")

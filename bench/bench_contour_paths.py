@@ -6,7 +6,7 @@
 A contour's registration (:func:`modalmorph.correspond.refine.register_vertices`) runs two EM
 paths from its start and keeps the one with the smaller sigma^2 against the whole contour; a third
 path, the similarity without the rotation prior and then the modes
-(:func:`modalmorph.correspond.refine._free_spin_path`), replaces it only when
+(:func:`modalmorph.correspond.refine._similarity_first` with no prior), replaces it only when
 :func:`modalmorph.correspond.refine._kept` says so: its elastic energy w^T Lambda w below
 ``CONGRUENT_ENERGY`` and its sigma^2 below (1 - ``FREE_SPIN_MARGIN``) of the other's.  This bench
 runs every path once per pair through the package's own functions (the models and modal matches of
@@ -60,12 +60,9 @@ import cases as C  # noqa: E402
 from bench_sweep import draw_case  # noqa: E402
 import modalmorph as mm  # noqa: E402
 from modalmorph import pipeline  # noqa: E402
-from modalmorph.cells import CellLocator  # noqa: E402
 from modalmorph.correspond import refine, vertices  # noqa: E402
-from modalmorph.correspond.foldfree import fold_free_goals  # noqa: E402
 from modalmorph.correspond.matching import rotation_angle  # noqa: E402
-from modalmorph.correspond.normals import segment_points, vertex_normals  # noqa: E402
-from modalmorph.geometry import Similarity, fit_similarity, frame_of  # noqa: E402
+from modalmorph.geometry import fit_similarity  # noqa: E402
 from modalmorph.options import make_options  # noqa: E402
 from modalmorph.shape import Shape  # noqa: E402
 
@@ -91,27 +88,11 @@ NO_MARGIN = RULES[6]
 
 @dataclass
 class Pair:
-    """A pair's registration inputs, as :func:`vertices.refined_vertices` forms them."""
+    """A pair's validated shapes and registration inputs (:func:`vertices.registration_inputs`)."""
 
     source: Shape
     target: Shape
-    V1: np.ndarray
-    V2: np.ndarray
-    Phi: np.ndarray
-    lam: np.ndarray
-    starts: list            # the start, and in 3D after a turned modal start the given one's
-    normals: Optional[tuple]
-    between: Optional[tuple]
-    frame2: object
-
-
-@dataclass
-class Paths:
-    """One start's coarse registrations: the better of the two paths (``held``, what is kept
-    without the third path) and the third path's final fit (``free``, None when not run)."""
-
-    held: refine.Registration
-    free: Optional[refine.Registration]
+    inputs: vertices.RegistrationInputs
 
 
 def pair(source: Shape, target: Shape, **options) -> Pair:
@@ -121,79 +102,47 @@ def pair(source: Shape, target: Shape, **options) -> Pair:
     S, T = pipeline.prepare_shapes(source, target, opts.dim)
     models = pipeline._build(S, T, opts, None, {})
     match, modal = pipeline._match(models, make_options(**dict(options, refine="none")), None, {})
-    frame2 = frame_of(T.points)
-    V1, V2 = models.frame1.apply(S.points), frame2.apply(T.points)
-    Phi, lam = refine.vertex_basis(models.modes1, refine.DEFORMATION_MODES, V1,
-                                   models.X1 if models.nodes1 is not None else None, models.sigma)
-    objective = match.info.get("modal_objective")
-    informative = objective is None or objective <= vertices.INFORMATIVE_OBJECTIVE
-    starts = [vertices._matched_similarity(V1, V2, match.target_index) if informative else
-              Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
     given = None if modal.given_index is None else pipeline._vertex_index(models, modal.given_index)
-    if (informative and given is not None and V1.shape[1] == 3
-            and np.count_nonzero(given >= 0) > V1.shape[1]):
-        starts.append(vertices._matched_similarity(V1, V2, given))
-    n1, n2 = vertex_normals(S), vertex_normals(T)
-    normals = None if n1 is None or n2 is None else (n1, n2)
-    between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, T.edges())
-    return Pair(S, T, V1, V2, Phi, lam, starts, normals, between, frame2)
+    inputs = vertices.registration_inputs(
+        S, T, models.frame1, models.modes1, match.target_index,
+        models.X1 if models.nodes1 is not None else None, models.sigma,
+        match.info.get("modal_objective"), given)
+    return Pair(S, T, inputs)
 
 
-def coarse_paths(p: Pair, start: Similarity, samples: dict, third: bool) -> Paths:
-    """The coarse stage of :func:`refine.register_vertices` from ``start``, every path kept;
-    ``third``: run the third path (contours: continued against the whole contour)."""
-    c1, c2 = refine._shared_samples(samples, p.V1, p.V2, refine.COARSE_POINTS)
-    X, Z, Phi = p.V1[c1], p.V2[c2], p.Phi[c1]
-    coarse = dict(neighbours=None,
-                  normals=None if p.normals is None else (p.normals[0][c1], p.normals[1][c2]))
-    runs = refine._two_paths(X, Z, Phi, p.lam, start, coarse)
-    candidates = [runs[0], runs[2]]
-    free = refine._free_spin_path(X, Z, Phi, p.lam, start, coarse)[1] if third else None
-    if p.between is not None and p.normals is not None and p.V2.shape[0] <= refine.COARSE_POINTS:
-        dense = dict(coarse, normals=(p.normals[0][c1], np.vstack([p.normals[1], p.between[1]])),
-                     spin=refine.ONWARD_SPIN)
-        contour = np.vstack([Z, p.between[0]])
-        onward = [refine.register(X, contour, Phi, p.lam, r.similarity, r.sigma2, r.weights, **dense)
-                  for r in candidates + ([free] if third else [])]
-        candidates, free = onward[:2], (onward[2] if third else None)
-    return Paths(min(candidates, key=lambda r: r.sigma2), free)
+def coarse_paths(p: Pair, samples: dict, third: bool) -> list:
+    """:func:`refine.coarse_paths` of every start of the pair ``p``."""
+    q = p.inputs
+    return [refine.coarse_paths(q.V1, q.V2, q.Phi, q.lam, start, q.normals, q.between, samples,
+                                third=third) for start in q.starts]
 
 
-def finished(p: Pair, reg: refine.Registration, samples: dict) -> refine.Registration:
-    """The fine stage of :func:`refine.register_vertices` from the coarse ``reg``, and every
-    source vertex moved by the fitted field."""
-    if max(p.V1.shape[0], p.V2.shape[0]) > refine.COARSE_POINTS:
-        f1, f2 = refine._shared_samples(samples, p.V1, p.V2, refine.FIT_POINTS)
-        normals = None if p.normals is None else (p.normals[0][f1], p.normals[1][f2])
-        reg = refine.register(p.V1[f1], p.V2[f2], p.Phi[f1], p.lam, reg.similarity, reg.sigma2,
-                              reg.weights, normals=normals)
-    return replace(reg, positions=reg.similarity.apply(refine.displaced(p.V1, p.Phi, reg.weights)))
-
-
-def positions(p: Pair, regs: list) -> np.ndarray:
-    """The matched positions (target unit) of :func:`vertices.refined_vertices` from the finished
-    registration of each start (the turned start's kept only if clearly better, 3D)."""
-    reg = regs[0]
-    if len(regs) > 1 and not reg.sigma2 < (1.0 - vertices.TURNED_MARGIN) * regs[1].sigma2:
-        reg = regs[1]
-    normalised = Shape(p.V2, p.target.lines, p.target.polys)
-    cells = CellLocator(normalised)
-    close = cells.query(reg.positions)
-    confidence = reg.confidence(close.points)
-    return p.frame2.undo(fold_free_goals(Shape(p.V1, p.source.lines, p.source.polys), normalised,
-                                         close.points, confidence, cells))
+def surface_third(p: Pair, start, samples: dict) -> refine.Registration:
+    """The third path of a surface pair from ``start`` (the package runs it on contours only):
+    :func:`refine._similarity_first` without a rotation prior on the coarse samples."""
+    q = p.inputs
+    c1, c2 = refine._shared_samples(samples, q.V1, q.V2, refine.COARSE_POINTS)
+    X, Z = q.V1[c1], q.V2[c2]
+    coarse = dict(neighbours=None, normals=refine._picked(q.normals, c1, c2))
+    return refine._similarity_first(X, Z, q.Phi[c1], q.lam, start,
+                                    refine.spread_variance(start.apply(X), Z), coarse, 0.0)[1]
 
 
 def chosen(p: Pair, paths: list, samples: dict, keep: Callable) -> np.ndarray:
-    """The positions when ``keep(held, free)`` picks each start's coarse registration."""
-    return positions(p, [finished(p, keep(q.held, q.free), samples) for q in paths])
+    """The positions (target unit) when ``keep(held, free)`` picks each start's coarse
+    registration, finished as :func:`vertices.refined_vertices` does."""
+    q = p.inputs
+    regs = [refine.fine_stage(q.V1, q.V2, q.Phi, q.lam,
+                              replace(keep(c.held, c.free), iterations=c.iterations), q.normals,
+                              samples) for c in paths]
+    return vertices.matched(p.source, p.target, q, vertices.kept_start(regs, q.chosen)[0])[1]
 
 
 def rule_keep(p: Pair, margin: Optional[float], energy: Optional[float]) -> Callable:
     """``refine._kept`` with this margin and energy (None: the held path)."""
     if margin is None:
         return lambda held, free: held
-    return lambda held, free: refine._kept(held, free, p.lam, margin, energy)
+    return lambda held, free: refine._kept(held, free, p.inputs.lam, margin, energy)
 
 
 @dataclass
@@ -210,7 +159,7 @@ def evaluate(source: Shape, target: Shape, value: Callable, **options) -> Outcom
     against :func:`modalmorph.match`."""
     p = pair(source, target, **options)
     samples: dict = {}
-    paths = [coarse_paths(p, s, samples, third=True) for s in p.starts]
+    paths = coarse_paths(p, samples, third=True)
     out = {}
     for label, margin, energy in RULES:
         pos = chosen(p, paths, samples, rule_keep(p, margin, energy))
@@ -221,7 +170,7 @@ def evaluate(source: Shape, target: Shape, value: Callable, **options) -> Outcom
                                      "bench/bench_contour_paths.py no longer follows the package")
         out[label] = value(pos)
     held, free = paths[0].held, paths[0].free
-    return Outcome(out, free.sigma2 / held.sigma2, float(free.weights @ (p.lam * free.weights)))
+    return Outcome(out, free.sigma2 / held.sigma2, float(free.weights @ (p.inputs.lam * free.weights)))
 
 
 def seed_group(spec: str) -> tuple[list[int], bool]:
@@ -341,13 +290,14 @@ def surface_table() -> None:
             continue
         p = pair(c.source, c.target)
         samples: dict = {}
-        paths = [coarse_paths(p, s, samples, third=True) for s in p.starts]
+        paths = [replace(c, free=surface_third(p, start, samples))
+                 for c, start in zip(coarse_paths(p, samples, third=True), p.inputs.starts)]
         two = chosen(p, paths, samples, lambda held, free: held)
         if not np.array_equal(two, mm.match(c.source, c.target).positions):
             raise AssertionError("the bench's two paths differ from modalmorph.match on " + name)
         third = chosen(p, paths, samples, lambda held, free: free)
         held, free = paths[0].held, paths[0].free
-        energy = lambda r: float(r.weights @ (p.lam * r.weights))  # noqa: E731
+        energy = lambda r: float(r.weights @ (p.inputs.lam * r.weights))  # noqa: E731
         print(f"| {name} | {c.score(two)['precision']:.3f} | {c.score(third)['precision']:.3f} | "
               f"{free.sigma2 / held.sigma2:.4f} | {energy(free):.4f} | {energy(held):.4f} |",
               flush=True)
@@ -366,7 +316,7 @@ def without_third(c: C.Case) -> np.ndarray:
     """:func:`modalmorph.match`'s positions with the two paths only (the code before the third)."""
     p = pair(c.source, c.target)
     samples: dict = {}
-    paths = [coarse_paths(p, s, samples, third=False) for s in p.starts]
+    paths = coarse_paths(p, samples, third=False)
     return chosen(p, paths, samples, lambda held, free: held)
 
 

@@ -600,12 +600,48 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     :func:`register`.
     """
     samples = {} if samples is None else samples
+    paths = coarse_paths(V1, V2, Phi, lam, start, normals, between, samples, **options)
+    reg = paths.held if paths.free is None else _kept(paths.held, paths.free, lam, FREE_SPIN_MARGIN,
+                                                      CONGRUENT_ENERGY)
+    return fine_stage(V1, V2, Phi, lam, replace(reg, iterations=paths.iterations), normals,
+                      samples, **options)
+
+
+@dataclass(frozen=True)
+class CoarsePaths:
+    """One start's coarse registrations (:func:`coarse_paths`).
+
+    Attributes
+    ----------
+    held : Registration
+        The better fitting (smaller sigma^2) of the two paths: what is kept without the third.
+    free : Registration or None
+        A contour's third path (the similarity without a rotation prior, then the modes),
+        continued against the whole contour; None where it is not run.
+    iterations : int
+        EM iterations of every run.
+    """
+
+    held: Registration
+    free: Optional[Registration]
+    iterations: int
+
+
+def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                 start: Similarity, normals: Optional[tuple[np.ndarray, np.ndarray]],
+                 between: Optional[tuple[np.ndarray, np.ndarray]], samples: dict,
+                 third: bool = True, **options) -> CoarsePaths:
+    """The coarse stage of :func:`register_vertices` (arguments as there): every EM path from
+    ``start`` on at most :data:`COARSE_POINTS` samples of each shape with the exact posterior,
+    and for a contour target that is the coarse one the continuation against the whole contour.
+    ``third`` False leaves out the third contour path (the registration before it; what
+    ``bench/bench_contour_paths.py`` times it against)."""
     c1, c2 = _shared_samples(samples, V1, V2, COARSE_POINTS)
-    X, Z = V1[c1], V2[c2]
-    pick = (lambda a, b: None) if normals is None else (lambda a, b: (normals[0][a], normals[1][b]))
-    coarse = dict(options, neighbours=None, normals=pick(c1, c2))
-    runs = _two_paths(X, Z, Phi[c1], lam, start, coarse)
-    candidates = [runs[0], runs[2]]
+    X, Z, P = V1[c1], V2[c2], Phi[c1]
+    coarse = dict(options, neighbours=None, normals=_picked(normals, c1, c2))
+    sigma2 = spread_variance(start.apply(X), Z)
+    runs = _two_paths(X, Z, P, lam, start, sigma2, coarse)
+    candidates, free = [runs[0], runs[2]], None
     if between is not None and normals is not None and V2.shape[0] <= COARSE_POINTS:
         # Against its vertices alone, a contour registered to another sampling of a contour fits
         # best with vertices facing vertices: the smaller sigma^2 can come from sliding along it
@@ -618,48 +654,56 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
         dense = dict(coarse, normals=(normals[0][c1], np.vstack([normals[1], between[1]])),
                      spin=ONWARD_SPIN)
         contour = np.vstack([Z, between[0]])
-        free = _free_spin_path(X, Z, Phi[c1], lam, start, coarse)
-        candidates = [register(X, contour, Phi[c1], lam, r.similarity, r.sigma2, r.weights, **dense)
-                      for r in candidates + [free[1]]]
-        runs += free + candidates
-        reg = _kept(min(candidates[:2], key=lambda r: r.sigma2), candidates[2], lam,
-                    FREE_SPIN_MARGIN, CONGRUENT_ENERGY)
-    else:
-        reg = min(candidates, key=lambda r: r.sigma2)
-    iterations = sum(r.iterations for r in runs)
-    reg = replace(reg, iterations=iterations)
+        spun = _similarity_first(X, Z, P, lam, start, sigma2, coarse, 0.0) if third else []
+        onward = [register(X, contour, P, lam, r.similarity, r.sigma2, r.weights, **dense)
+                  for r in candidates + spun[1:]]
+        runs += spun + onward
+        candidates, free = onward[:2], (onward[2] if third else None)
+    return CoarsePaths(min(candidates, key=lambda r: r.sigma2), free,
+                       sum(r.iterations for r in runs))
+
+
+def fine_stage(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+               reg: Registration, normals: Optional[tuple[np.ndarray, np.ndarray]], samples: dict,
+               **options) -> Registration:
+    """The end of :func:`register_vertices` from the kept coarse registration ``reg``: shapes of
+    more than :data:`COARSE_POINTS` vertices continue on :data:`FIT_POINTS` samples with the
+    truncated posterior, and every source vertex moves by the fitted field (iterations added)."""
+    iterations = reg.iterations
     if max(V1.shape[0], V2.shape[0]) > COARSE_POINTS:
         f1, f2 = _shared_samples(samples, V1, V2, FIT_POINTS)
         reg = register(V1[f1], V2[f2], Phi[f1], lam, reg.similarity, reg.sigma2, reg.weights,
-                       **dict(options, normals=pick(f1, f2)))
+                       **dict(options, normals=_picked(normals, f1, f2)))
         iterations += reg.iterations
     return replace(reg, positions=reg.similarity.apply(displaced(V1, Phi, reg.weights)),
                    iterations=iterations)
 
 
+def _picked(normals: Optional[tuple[np.ndarray, np.ndarray]], a, b) -> Optional[tuple]:
+    """The normals of the rows ``a`` of the source and ``b`` of the target (None: None)."""
+    return None if normals is None else (normals[0][a], normals[1][b])
+
+
 def _two_paths(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, start: Similarity,
-               options: dict) -> list[Registration]:
-    """The two EM paths from ``start`` (exact posterior): the modes free from the first step, the
-    similarity alone under the rotation prior (:data:`SPIN_PRIOR`), and the modes released from
-    that one's end; returned as [free, similarity only, released]."""
+               sigma2: float, options: dict) -> list[Registration]:
+    """The two EM paths from ``start`` at the variance ``sigma2`` (exact posterior): the modes free
+    from the first step, the similarity alone under the rotation prior (:data:`SPIN_PRIOR`), and
+    the modes released from that one's end; returned as [free, similarity only, released]."""
     # Free modes let a near-circular contour slide round before the rotation has settled
     # (Sunnybrook HF slice 3: 0.67, staged 0.97); a similarity alone can lock into the wrong spin
     # of a twisted ventricle (CAP ED -> ES: staged 0.38, free 0.53).  Both are local optima of one
     # model, so the better fit, the smaller final sigma^2, is kept (on the nine small bench cases
     # it kept the more precise path every time the two differed).
-    sigma2 = spread_variance(start.apply(X), Z)
     direct = register(X, Z, Phi, lam, start, sigma2, **options)
-    pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=SPIN_PRIOR))
-    staged = register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)
-    return [direct, pre, staged]
+    return [direct] + _similarity_first(X, Z, Phi, lam, start, sigma2, options, SPIN_PRIOR)
 
 
-def _free_spin_path(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
-                    start: Similarity, options: dict) -> list[Registration]:
-    """The similarity alone from ``start`` at CPD's sigma^2 without a rotation prior, and the modes
-    released from its end: [similarity only, released]."""
-    sigma2 = spread_variance(start.apply(X), Z)
-    pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=0.0))
+def _similarity_first(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                      start: Similarity, sigma2: float, options: dict,
+                      spin: float) -> list[Registration]:
+    """The similarity alone from ``start`` at ``sigma2`` under a rotation prior of concentration
+    ``spin`` (0: none), and the modes released from its end: [similarity only, released]."""
+    pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=spin))
     return [pre, register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)]
 
 

@@ -104,38 +104,99 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         from those, and the turned start's is kept only if it fits clearly better
         (:data:`TURNED_MARGIN`).
     """
+    inputs = registration_inputs(source, target, frame1, modes1, node_index, nodes, sigma,
+                                 modal_objective, given_index)
+    samples: dict = {}                     # the farthest-point samples, drawn once for every start
+    regs = [register_vertices(inputs.V1, inputs.V2, inputs.Phi, inputs.lam, start, inputs.normals,
+                              inputs.between, samples=samples) for start in inputs.starts]
+    reg, chosen = kept_start(regs, inputs.chosen)
+    target_index, positions, confidence = matched(source, target, inputs, reg)
+    info = dict(method="modal-cpd", iterations=reg.iterations,
+                start=chosen,
+                sigma=float(np.sqrt(reg.sigma2)) * inputs.frame2.scale,
+                deformation_modes=int(inputs.lam.size))
+    return VertexMatch(target_index, positions, confidence, info)
+
+
+@dataclass(frozen=True)
+class RegistrationInputs:
+    """What :func:`refined_vertices` registers (normalised frames).
+
+    Attributes
+    ----------
+    V1, V2 : (n1, dim), (n2, dim) arrays
+        Source and target vertices, each in its normalised frame.
+    frame2 : Frame
+        The target's normalising frame.
+    Phi, lam : (n1, dim, r) and (r,) arrays
+        The displacement basis at every source vertex and its relative eigenvalues
+        (:func:`modalmorph.correspond.refine.vertex_basis`).
+    starts : list of Similarity
+        The registration's start; in 3D after a turned modal start, the given orientation's
+        matches' similarity second (:data:`TURNED_MARGIN`).
+    chosen : str
+        What the first start is (the registration info's ``start``).
+    normals, between
+        As for :func:`modalmorph.correspond.refine.register_vertices`.
+    """
+
+    V1: np.ndarray
+    V2: np.ndarray
+    frame2: Frame
+    Phi: np.ndarray
+    lam: np.ndarray
+    starts: list
+    chosen: str
+    normals: Optional[tuple]
+    between: Optional[tuple]
+
+
+def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
+                        node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
+                        sigma: Optional[float] = None, modal_objective: Optional[float] = None,
+                        given_index: Optional[np.ndarray] = None) -> RegistrationInputs:
+    """The registration's inputs of :func:`refined_vertices` (parameters as there)."""
     frame2 = frame_of(target.points)
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
-    start = _matched_similarity(V1, V2, node_index) if informative else \
-        Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))
-    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
+    starts = [_matched_similarity(V1, V2, node_index) if informative else
+              Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
+    if (informative and given_index is not None and V1.shape[1] == 3
+            and np.count_nonzero(given_index >= 0) > V1.shape[1]):
+        starts.append(_matched_similarity(V1, V2, given_index))
     n1, n2 = vertex_normals(source), vertex_normals(target)
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
-    samples: dict = {}                     # the farthest-point samples, drawn once for both runs
-    reg = register_vertices(V1, V2, Phi, lam, start, normals, between, samples=samples)
-    if (informative and given_index is not None and V1.shape[1] == 3
-            and np.count_nonzero(given_index >= 0) > V1.shape[1]):
-        other = register_vertices(V1, V2, Phi, lam, _matched_similarity(V1, V2, given_index),
-                                  normals, between, samples=samples)
-        iterations = reg.iterations + other.iterations
-        if not reg.sigma2 < (1.0 - TURNED_MARGIN) * other.sigma2:
-            reg, chosen = other, "modal matches from the given orientation (the turned start's " \
+    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
+    return RegistrationInputs(V1, V2, frame2, Phi, lam, starts, chosen, normals, between)
+
+
+def kept_start(regs: list, chosen: str) -> tuple:
+    """The registration kept among those of :attr:`RegistrationInputs.starts` (``regs``): the
+    first, unless a second (the given orientation's) fits as well or better by
+    :data:`TURNED_MARGIN`; with every run's iterations, and its ``start`` label."""
+    reg = regs[0]
+    if len(regs) > 1:
+        if not reg.sigma2 < (1.0 - TURNED_MARGIN) * regs[1].sigma2:
+            reg, chosen = regs[1], "modal matches from the given orientation (the turned start's " \
                 "registration fitted no better)"
-        reg = replace(reg, iterations=iterations)
-    normalised = Shape(V2, target.lines, target.polys)
+        reg = replace(reg, iterations=sum(r.iterations for r in regs))
+    return reg, chosen
+
+
+def matched(source: Shape, target: Shape, inputs: RegistrationInputs,
+            reg) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Every source vertex's match from the kept registration ``reg``: its target vertex (n1,),
+    its point on the target's cells, fold-free, input unit (n1, dim), and its confidence (n1,)."""
+    normalised = Shape(inputs.V2, target.lines, target.polys)
     cells = CellLocator(normalised)
     close = cells.query(reg.positions)
     confidence = reg.confidence(close.points)
-    positions = frame2.undo(fold_free_goals(Shape(V1, source.lines, source.polys), normalised,
-                                            close.points, confidence, cells))
+    positions = inputs.frame2.undo(fold_free_goals(Shape(inputs.V1, source.lines, source.polys),
+                                                   normalised, close.points, confidence, cells))
     target_index = point_tree(target.points).query(positions)[1].astype(np.int64)
-    info = dict(method="modal-cpd", iterations=reg.iterations,
-                start=chosen,
-                sigma=float(np.sqrt(reg.sigma2)) * frame2.scale, deformation_modes=int(lam.size))
-    return VertexMatch(target_index, positions, confidence, info)
+    return target_index, positions, confidence
 
 
 def _matched_similarity(V1: np.ndarray, V2: np.ndarray, node_index: np.ndarray) -> Similarity:

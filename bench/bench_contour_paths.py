@@ -57,7 +57,7 @@ sys.path.insert(0, str(REPO / "python"))
 sys.path.insert(0, str(REPO / "bench"))
 
 import cases as C  # noqa: E402
-from bench_sweep import draw_case  # noqa: E402
+from bench_sweep import case_kind, draw_case  # noqa: E402
 import modalmorph as mm  # noqa: E402
 from modalmorph import pipeline  # noqa: E402
 from modalmorph.correspond import refine, vertices  # noqa: E402
@@ -121,11 +121,8 @@ def surface_third(p: Pair, start, samples: dict) -> refine.Registration:
     """The third path of a surface pair from ``start`` (the package runs it on contours only):
     :func:`refine._similarity_first` without a rotation prior on the coarse samples."""
     q = p.inputs
-    c1, c2 = refine._shared_samples(samples, q.V1, q.V2, refine.COARSE_POINTS)
-    X, Z = q.V1[c1], q.V2[c2]
-    coarse = dict(neighbours=None, normals=refine._picked(q.normals, c1, c2))
-    return refine._similarity_first(X, Z, q.Phi[c1], q.lam, start,
-                                    refine.spread_variance(start.apply(X), Z), coarse, 0.0)[1]
+    X, Z, P, coarse, sigma2 = refine.coarse_inputs(q.V1, q.V2, q.Phi, start, q.normals, samples, {})
+    return refine._similarity_first(X, Z, P, q.lam, start, sigma2, coarse, 0.0)[1]
 
 
 def chosen(p: Pair, paths: list, samples: dict, keep: Callable) -> np.ndarray:
@@ -170,7 +167,7 @@ def evaluate(source: Shape, target: Shape, value: Callable, **options) -> Outcom
                                      "bench/bench_contour_paths.py no longer follows the package")
         out[label] = value(pos)
     held, free = paths[0].held, paths[0].free
-    return Outcome(out, free.sigma2 / held.sigma2, float(free.weights @ (p.inputs.lam * free.weights)))
+    return Outcome(out, free.sigma2 / held.sigma2, refine.elastic_energy(free, p.inputs.lam))
 
 
 def seed_group(spec: str) -> tuple[list[int], bool]:
@@ -189,8 +186,7 @@ def group_cases(spec: str) -> list[C.Case]:
     out = []
     for seed in seeds:
         for number in range(40):
-            rng = np.random.default_rng([seed, number])        # draw_case's own first choice
-            if rng.choice(["contour", "contour", "cap", "lofted"]) != "contour":
+            if case_kind(number, seed) != "contour":
                 continue
             try:
                 out.append(draw_case(number, seed))
@@ -247,8 +243,8 @@ def contour_tables(groups: list[str], real: bool) -> None:
             row += [str(sum(more)), f"{max(o.values[label] for _, o in turns):.0f} deg",
                     str(sum(changed))]
         print(f"| {label} | " + " | ".join(row) + " |")
-    print(f"\nWhere the energy test without the margin differs from the shipped rule "
-          f"(the third path's sigma^2 over the kept path's: precision without -> with the margin):")
+    print("\nWhere the energy test without the margin differs from the shipped rule "
+          "(the third path's sigma^2 over the kept path's: precision without -> with the margin):")
     for g in groups:
         diff = [f"{o.ratio:.4f}: {o.values[NO_MARGIN[0]]:.3f} -> {o.values[SHIPPED[0]]:.3f}"
                 for o in results[g] if o.values[NO_MARGIN[0]] != o.values[SHIPPED[0]]]
@@ -297,10 +293,10 @@ def surface_table() -> None:
             raise AssertionError("the bench's two paths differ from modalmorph.match on " + name)
         third = chosen(p, paths, samples, lambda held, free: free)
         held, free = paths[0].held, paths[0].free
-        energy = lambda r: float(r.weights @ (p.inputs.lam * r.weights))  # noqa: E731
+        lam = p.inputs.lam
         print(f"| {name} | {c.score(two)['precision']:.3f} | {c.score(third)['precision']:.3f} | "
-              f"{free.sigma2 / held.sigma2:.4f} | {energy(free):.4f} | {energy(held):.4f} |",
-              flush=True)
+              f"{free.sigma2 / held.sigma2:.4f} | {refine.elastic_energy(free, lam):.4f} | "
+              f"{refine.elastic_energy(held, lam):.4f} |", flush=True)
 
 
 def _least(run: Callable, repeats: int) -> float:

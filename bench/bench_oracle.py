@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -40,6 +41,7 @@ sys.path.insert(0, str(REPO / "bench"))
 import modalmorph as mm  # noqa: E402
 import cases as C  # noqa: E402
 from modalmorph.correspond import refine, vertices  # noqa: E402
+from modalmorph.correspond.matching import rotation_angle  # noqa: E402
 from modalmorph.geometry import Similarity, fit_similarity, frame_of  # noqa: E402
 
 
@@ -76,79 +78,61 @@ def held_registration(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     return refine.Registration(sim.apply(V1 + Phi @ w), sim, w, sigma2, c, 0)
 
 
-def angle(R1: np.ndarray, R2: np.ndarray) -> float:
-    """The angle of R1^T R2, degrees."""
-    M = R1.T @ R2
-    if M.shape[0] == 2:
-        return float(np.degrees(abs(np.arctan2(M[1, 0], M[0, 0]))))
-    return float(np.degrees(np.arccos(np.clip((np.trace(M) - 1.0) / 2.0, -1.0, 1.0))))
-
-
 def run(case: C.Case) -> dict:
-    """The five scores of one case, the kept rotation's angle from the oracle's and the kept
-    similarity's offsets from the oracle's (target spacings)."""
+    """The five scores of one case, the kept rotation's angle from the oracle's, the kept
+    similarity's offsets from the oracle's (target spacings), and sigma^2 and the elastic energy
+    of the kept and of the oracle-held fit."""
     frame2 = frame_of(case.target.points)
     truth = frame2.apply(case.truth)                          # the target's normalised frame
-    kept = {}
     register = vertices.register_vertices
+    regs, held, seen = [], [], {}
 
-    def keeping(*args, **kwargs):
-        reg = register(*args, **kwargs)
-        kept.setdefault("regs", []).append(reg)
-        kept["V1"], kept["lam"] = args[0], args[3]
-        return reg
+    def keeping(V1, V2, Phi, lam, *args, **kwargs):
+        seen["V1"], seen["lam"] = V1, lam
+        regs.append(register(V1, V2, Phi, lam, *args, **kwargs))
+        return regs[-1]
 
-    def held(V1, V2, Phi, lam, start, normals=None, between=None, **kwargs):
-        kept["oracle"] = fit_similarity(V1, truth)
-        kept["held"] = held_registration(V1, V2, Phi, lam, kept["oracle"], normals)
-        return kept["held"]
-
-    def alone(sim):
+    def holding(similarity: Callable, modes: bool) -> Callable:
+        """The registration with the similarity ``similarity(V1)`` held and the modes fitted (or,
+        ``modes`` False, none)."""
         def fixed(V1, V2, Phi, lam, start, normals=None, between=None, **kwargs):
-            return held_registration(V1, V2, Phi[:, :, :0], lam[:0],
-                                     fit_similarity(V1, truth) if sim is None else sim(V1), normals)
+            reg = held_registration(V1, V2, Phi if modes else Phi[:, :, :0],
+                                    lam if modes else lam[:0], similarity(V1), normals)
+            held.append(reg)
+            return reg
         return fixed
 
-    dim = case.source.dim
-    runs = (("current", keeping), ("held", held), ("alone", alone(None)),
-            ("kept alone", alone(lambda V1: vertices.kept_start(kept["regs"], "")[0].similarity)),
-            ("identity alone", alone(lambda V1: Similarity(np.eye(dim), 1.0, np.zeros(dim)))))
-    out = {}
-    try:
-        for label, fn in runs:
-            vertices.register_vertices = fn
+    def score(fn: Callable) -> dict:
+        vertices.register_vertices = fn
+        try:
             m = mm.match(case.source, case.target)
-            out[label] = case.score(np.asarray(m.positions, dtype=np.float64))
-    finally:
-        vertices.register_vertices = register
+        finally:
+            vertices.register_vertices = register
+        return case.score(np.asarray(m.positions, dtype=np.float64))
+
+    out = {"current": score(keeping)}
     # The registration the match kept: of the turned start's and the given orientation's, in 3D
     # after a turned modal start, as refined_vertices keeps it.
-    kept["reg"] = vertices.kept_start(kept["regs"], "")[0]
-    sim, oracle, V1 = kept["reg"].similarity, kept["oracle"], kept["V1"]
-    out["angle"] = angle(sim.rotation, oracle.rotation)
+    kept = vertices.kept_start(regs, "")[0]
+    out["held"] = score(holding(lambda V1: fit_similarity(V1, truth), True))
+    oracle_held = held[-1]
+    dim = case.source.dim
+    for label, similarity in (("alone", lambda V1: fit_similarity(V1, truth)),
+                              ("kept alone", lambda V1: kept.similarity),
+                              ("identity alone",
+                               lambda V1: Similarity(np.eye(dim), 1.0, np.zeros(dim)))):
+        out[label] = score(holding(similarity, False))
+    V1, lam = seen["V1"], seen["lam"]
+    sim, oracle = kept.similarity, oracle_held.similarity
+    out["angle"] = rotation_angle(sim.rotation.T @ oracle.rotation)
     unit = frame2.scale / case.spacing                        # normalised length -> target spacings
     out["offset"] = float(np.mean(np.linalg.norm(sim.apply(V1) - oracle.apply(V1), axis=1))) * unit
     _, axes = np.linalg.eigh(np.cov(V1.T))
     centre = V1.mean(axis=0)
     out["axial"] = abs(float((sim.apply(centre) - oracle.apply(centre)) @ axes[:, -1])) * unit
-    lam = kept["lam"]
-    for label in ("reg", "held"):
-        reg = kept[label]
-        out[f"fit {label}"] = (reg.sigma2, float(reg.weights @ (lam * reg.weights)))
+    for label, reg in (("fit reg", kept), ("fit held", oracle_held)):
+        out[label] = (reg.sigma2, refine.elastic_energy(reg, lam))
     return out
-
-
-def own_frame_cases(n1: int, n2: int) -> list[C.Case]:
-    """The CAP mean LV's walls ED -> ES and ES -> ED in their own frame (no warp, no pose),
-    decimated independently to n1 and n2 vertices, the truth carried through."""
-    cases = []
-    for wall in ("endo", "epi"):
-        ed, tris = C.cap_surface("ED", wall)
-        es, _ = C.cap_surface("ES", wall)
-        for a, b, label in ((ed, es, "ED -> ES"), (es, ed, "ES -> ED")):
-            cases.append(C.surface_case(f"CAP {wall}cardium {label}, own frame", a, b, tris, n1, n2,
-                                        C.Warp(), C.Pose(), "", C.CAP_DATA, symmetric=True))
-    return cases
 
 
 def main() -> None:
@@ -158,7 +142,7 @@ def main() -> None:
                         help="the CAP walls in their own frame, decimated to N1 and N2 vertices")
     args = parser.parse_args()
     if args.own_frame:
-        cases, skipped = own_frame_cases(*args.own_frame), {}
+        cases, skipped = C.own_frame_cases(*args.own_frame), {}
     else:
         cases, skipped = C.available_cases(args.cases)
     for name, why in skipped.items():

@@ -56,26 +56,21 @@ def decimated(data: Path, n1: int, n2: int, peers: bool) -> None:
     names = [n for n in PEERS if peers or n.startswith("nearest point")]
     print("| pair | vertices | method | precision | median error, spacings | CPU s |")
     print("|---|---|---|---|---|---|")
-    for wall in ("endo", "epi"):
-        ed, tris = C.cap_surface("ED", wall)
-        es, _ = C.cap_surface("ES", wall)
-        for a, b, label in ((ed, es, "ED -> ES"), (es, ed, "ES -> ED")):
-            case = C.surface_case(f"{wall} {label}", a, b, tris, n1, n2, C.Warp(), C.Pose(), "",
-                                  C.CAP_DATA, symmetric=True)
-            rows = []
-            for element in ("sclaroff", "axial"):
-                t0 = time.process_time()
-                positions = mm.match(case.source, case.target, element=element).positions
-                rows.append((f"ModalMorph ({element})", positions, time.process_time() - t0))
-            for name in names:
-                t0 = time.process_time()
-                positions = peer_positions(case, name)[0]
-                rows.append((name, positions, time.process_time() - t0))
-            for name, positions, seconds in rows:
-                score = case.score(positions)
-                print(f"| {wall}cardium {label} | {case.source.n} -> {case.target.n} | {name} | "
-                      f"{score['precision']:.3f} | {score['median_error_spacings']:.2f} | "
-                      f"{seconds:.2f} |", flush=True)
+    for case in C.own_frame_cases(n1, n2):
+        rows = []
+        for element in ("sclaroff", "axial"):
+            t0 = time.process_time()
+            positions = mm.match(case.source, case.target, element=element).positions
+            rows.append((f"ModalMorph ({element})", positions, time.process_time() - t0))
+        for name in names:
+            t0 = time.process_time()
+            positions = peer_positions(case, name)[0]
+            rows.append((name, positions, time.process_time() - t0))
+        for name, positions, seconds in rows:
+            score = case.score(positions)
+            print(f"| {case.name} | {case.source.n} -> {case.target.n} | {name} | "
+                  f"{score['precision']:.3f} | {score['median_error_spacings']:.2f} | "
+                  f"{seconds:.2f} |", flush=True)
 
 
 def main() -> None:

@@ -56,12 +56,23 @@ def _pose(rng: np.random.Generator, seed: int) -> C.Pose:
                   shift=float(rng.uniform(0.0, 0.15)), seed=seed)
 
 
+def _kind(rng: np.random.Generator) -> str:
+    """A case's kind, the first draw of its generator."""
+    return str(rng.choice(["contour", "contour", "cap", "lofted"]))
+
+
+def case_kind(number: int, seed: int = 2026) -> str:
+    """The kind of case ``number`` of the sweep ``seed`` ('contour', 'cap' or 'lofted'), without
+    building it (its data are not read)."""
+    return _kind(np.random.default_rng([seed, number]))
+
+
 def draw_case(number: int, seed: int = 2026) -> C.Case:
     """Case ``number`` of the sweep ``seed``: each from its own generator, so a case does not
     depend on the others or on which data are present (raises :class:`cases.CaseUnavailable`
     without its data)."""
     rng = np.random.default_rng([seed, number])
-    kind = rng.choice(["contour", "contour", "cap", "lofted"])
+    kind = _kind(rng)
     seed = int(rng.integers(2 ** 31))                  # the warp's waves, the pose's axis
     if kind == "contour":
         who, slice_no = str(rng.choice(SUNNYBROOK_CASES)), int(rng.integers(1, 9))

@@ -487,6 +487,20 @@ def cap_surface(state: str, wall: str) -> tuple[np.ndarray, np.ndarray]:
     return _from_vtk(read_polydata(path))
 
 
+def own_frame_cases(n1: int, n2: int) -> list[Case]:
+    """The CAP mean LV's walls ED -> ES and ES -> ED in their own frame (no warp, no pose),
+    decimated independently to n1 and n2 vertices with the truth carried through: endocardium
+    both ways, then epicardium (raises :class:`CaseUnavailable` without the CAP data)."""
+    cases = []
+    for wall in ("endo", "epi"):
+        ed, tris = cap_surface("ED", wall)
+        es, _ = cap_surface("ES", wall)
+        for a, b, label in ((ed, es, "ED -> ES"), (es, ed, "ES -> ED")):
+            cases.append(surface_case(f"CAP {wall}cardium {label}, own frame", a, b, tris, n1, n2,
+                                      Warp(), Pose(), "", CAP_DATA, symmetric=True))
+    return cases
+
+
 @lru_cache(maxsize=None)
 def sunnybrook_contour(case_id: str, slice_no: int, phase: str = "ED") -> np.ndarray:
     """A Sunnybrook endocardial contour (n, 2), in mm (1.37 mm pixels), points in order."""

@@ -636,10 +636,7 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
     and for a contour target that is the coarse one the continuation against the whole contour.
     ``third`` False leaves out the third contour path (the registration before it; what
     ``bench/bench_contour_paths.py`` times it against)."""
-    c1, c2 = _shared_samples(samples, V1, V2, COARSE_POINTS)
-    X, Z, P = V1[c1], V2[c2], Phi[c1]
-    coarse = dict(options, neighbours=None, normals=_picked(normals, c1, c2))
-    sigma2 = spread_variance(start.apply(X), Z)
+    X, Z, P, coarse, sigma2 = coarse_inputs(V1, V2, Phi, start, normals, samples, options)
     runs = _two_paths(X, Z, P, lam, start, sigma2, coarse)
     candidates, free = [runs[0], runs[2]], None
     if between is not None and normals is not None and V2.shape[0] <= COARSE_POINTS:
@@ -651,7 +648,7 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
         # paths are compared there.  Compared on the vertices, a path slid round the contour can
         # fit 2 % better and be wrong everywhere (a Sunnybrook slice turned 8 degrees, 147 -> 169
         # points: 0.00, the other path 1.00, whose sigma^2 against the contour is 15 % lower).
-        dense = dict(coarse, normals=(normals[0][c1], np.vstack([normals[1], between[1]])),
+        dense = dict(coarse, normals=(coarse["normals"][0], np.vstack([normals[1], between[1]])),
                      spin=ONWARD_SPIN)
         contour = np.vstack([Z, between[0]])
         spun = _similarity_first(X, Z, P, lam, start, sigma2, coarse, 0.0) if third else []
@@ -661,6 +658,19 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
         candidates, free = onward[:2], (onward[2] if third else None)
     return CoarsePaths(min(candidates, key=lambda r: r.sigma2), free,
                        sum(r.iterations for r in runs))
+
+
+def coarse_inputs(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, start: Similarity,
+                  normals: Optional[tuple[np.ndarray, np.ndarray]], samples: dict,
+                  options: dict) -> tuple:
+    """What every coarse EM path from ``start`` runs on (arguments as for
+    :func:`register_vertices`): the samples' points X and Z (:data:`COARSE_POINTS` of each shape
+    at most) and basis P, :func:`register`'s options with the exact posterior and the samples'
+    normals, and CPD's start sigma^2 from ``start`` (:func:`spread_variance`)."""
+    c1, c2 = _shared_samples(samples, V1, V2, COARSE_POINTS)
+    X, Z = V1[c1], V2[c2]
+    coarse = dict(options, neighbours=None, normals=_picked(normals, c1, c2))
+    return X, Z, Phi[c1], coarse, spread_variance(start.apply(X), Z)
 
 
 def fine_stage(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
@@ -712,8 +722,15 @@ def _kept(held: Registration, free: Registration, lam: np.ndarray, margin: float
     """``free`` (the path without a rotation prior) when its elastic energy w^T Lambda w
     (``lam`` (r,) the modes' eigenvalues over the lowest elastic one) is below ``energy``
     (normalised units^2) and its sigma^2 below (1 - ``margin``) of ``held``'s, else ``held``."""
-    congruent = float(free.weights @ (lam * free.weights)) < energy
+    congruent = elastic_energy(free, lam) < energy
     return free if congruent and free.sigma2 < (1.0 - margin) * held.sigma2 else held
+
+
+def elastic_energy(reg: Registration, lam: np.ndarray) -> float:
+    """The elastic energy w^T Lambda w of a registration's modal amplitudes (``lam`` (r,) the
+    modes' eigenvalues over the lowest elastic one; normalised units^2): the prior's quadratic
+    form, what :data:`CONGRUENT_ENERGY` bounds."""
+    return float(reg.weights @ (lam * reg.weights))
 
 
 def _samples(points: np.ndarray, m: int):

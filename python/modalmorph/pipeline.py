@@ -28,6 +28,7 @@ from .fem.reduced import farthest_point_sample, interpolate
 from .results import Match, Morph
 from .scale import Plan, check_dense, plan as plan_scale
 from .shape import Shape, as_shape, check_sampling, infer_dim, real_array
+from .threads import blas_threads_for
 from .correspond.unmatched import node_targets
 from .correspond.foldfree import fold_free_goals
 from .correspond.refine import DEFORMATION_MODES
@@ -379,10 +380,10 @@ class Morpher:
         self._fit_key: Optional[tuple] = None
         self._fit: Optional[tuple[GoalFit, float]] = None
 
-    def _models_for(self, source, target, opts: Options, progress: Progress, timings: dict) -> _Models:
-        t0 = time.perf_counter()
-        S, T = prepare_shapes(source, target, opts.dim)
-        prepared = time.perf_counter() - t0
+    def _models_for(self, S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict,
+                    prepared: float) -> _Models:
+        """The models of the prepared shapes S and T (``prepared``: seconds their preparation
+        took, added to the model stage's time when the models are built)."""
         key = stage_key(opts, "model")
         same = (self._models is not None and key == self._model_key
                 and _same_shape(S, self._shapes[0]) and _same_shape(T, self._shapes[1]))
@@ -414,8 +415,11 @@ class Morpher:
         """:func:`match`, reusing the models of the previous call when they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        models = self._models_for(source, target, opts, progress, timings)
-        result, _ = self._match_for(models, opts, progress, timings)
+        t0 = time.perf_counter()
+        S, T = prepare_shapes(source, target, opts.dim)
+        with blas_threads_for(max(S.n, T.n)):
+            models = self._models_for(S, T, opts, progress, timings, time.perf_counter() - t0)
+            result, _ = self._match_for(models, opts, progress, timings)
         _tick(progress, 1.0, "done")
         return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
 
@@ -424,14 +428,17 @@ class Morpher:
         they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        models = self._models_for(source, target, opts, progress, timings)
-        result, mm = self._match_for(models, opts, progress, timings)
-        # The goals' fit reads the models, the correspondence and modes_fraction only: a change
-        # of the motion's options (damping, k, ...) re-solves from it.
-        key = (opts.modes_fraction,)
-        if key != self._fit_key:
-            self._fit, self._fit_key = None, key
-        morph, self._fit = _transition(models, result, mm, opts, progress, timings, self._fit)
+        t0 = time.perf_counter()
+        S, T = prepare_shapes(source, target, opts.dim)
+        with blas_threads_for(max(S.n, T.n)):
+            models = self._models_for(S, T, opts, progress, timings, time.perf_counter() - t0)
+            result, mm = self._match_for(models, opts, progress, timings)
+            # The goals' fit reads the models, the correspondence and modes_fraction only: a
+            # change of the motion's options (damping, k, ...) re-solves from it.
+            key = (opts.modes_fraction,)
+            if key != self._fit_key:
+                self._fit, self._fit_key = None, key
+            morph, self._fit = _transition(models, result, mm, opts, progress, timings, self._fit)
         return morph
 
 

@@ -12,9 +12,10 @@ set -eu
 ROOT=$(cd "$(dirname "$0")/../.." && pwd)
 BUILD=${MODALMORPH_PLUGIN_BUILD:-$ROOT/build/plugin}
 
-# ParaView 5.11 with its Python, numpy and scipy for the filters, xvfb for rendering; the rest is
+# ParaView 5.11 with its Python, numpy, scipy and threadpoolctl (one BLAS thread for small models:
+# python/modalmorph/threads.py) for the filters, xvfb for rendering; the rest is
 # what paraview_add_plugin needs (ParaView's CMake files look for MPI and double-conversion headers).
-PACKAGES="paraview python3-paraview python3-numpy python3-scipy xvfb xauth
+PACKAGES="paraview python3-paraview python3-numpy python3-scipy python3-threadpoolctl xvfb xauth
 paraview-dev libopenmpi-dev libdouble-conversion-dev cmake g++ ninja-build"
 
 install_packages() {

@@ -1,6 +1,7 @@
 """Finding the ModalMorph engine and the Python packages it needs, without the Slicer application.
 
-Slicer's Python ships numpy and VTK but not scipy; the module's widget installs what
+Slicer's Python ships numpy and VTK but not scipy or threadpoolctl (which lets the engine solve a
+small pair on one BLAS thread, :mod:`modalmorph.threads`); the module's widget installs what
 :func:`missing_requirements` lists with ``slicer.util.pip_install`` once the user agrees.
 """
 from __future__ import annotations
@@ -11,7 +12,7 @@ from pathlib import Path
 from typing import Optional
 
 #: Import name -> pip requirement of the engine's run-time dependencies (pyproject.toml's).
-REQUIREMENTS = {"numpy": "numpy>=1.24", "scipy": "scipy>=1.10"}
+REQUIREMENTS = {"numpy": "numpy>=1.24", "scipy": "scipy>=1.10", "threadpoolctl": "threadpoolctl>=3.1"}
 
 
 def missing_requirements() -> list:

@@ -69,14 +69,18 @@ def _rss_bytes(pid: int | str = "self") -> int:
 # The methods: each returns (positions (n1, dim) with NaN rows for unmatched, extra info)
 # --------------------------------------------------------------------------------------------
 
-def modalmorph_positions(case: C.Case, refine: str | None, morph_frames: int = 0) -> tuple[np.ndarray, dict]:
+def modalmorph_positions(case: C.Case, refine: str | None, morph_frames: int = 0,
+                         element: str | None = None) -> tuple[np.ndarray, dict]:
     """ModalMorph's matched target point per source vertex (NaN where unmatched).
 
-    ``refine=None`` calls the matcher with its defaults; otherwise ``refine=...`` is passed.
+    ``refine=None`` calls the matcher with its defaults; otherwise ``refine=...`` is passed;
+    ``element`` likewise (None: the engine's default element).
     ``morph_frames`` > 0 runs :func:`modalmorph.morph` for that many frames (engine option
     ``frames``; on older commits ``steps``, all of them) and reads the match from it.
     """
     kw = {} if refine is None else {"refine": refine}
+    if element is not None:
+        kw["element"] = element
     info: dict = {}
     if morph_frames:
         if "frames" in mm.Options.__dataclass_fields__:

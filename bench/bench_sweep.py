@@ -1,6 +1,7 @@
 """Correspondence on many unseen variants of the real shapes: ModalMorph against the main peers.
 
     bench/.venv/bin/python bench/bench_sweep.py [--count N] [--seed S] [--peers NAME ...]
+                                                [--element sclaroff|axial] [--kinds KIND ...]
 
 ``bench/bench_correspondence.py`` holds 13 fixed cases; a matcher tuned on them can still fail on
 the next real pair.  This sweep draws N cases (default 40) from a seeded generator, each a fresh
@@ -108,6 +109,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=2026)
     parser.add_argument("--peers", nargs="*", default=list(DEFAULT_PEERS), choices=sorted(P.PEERS),
                         help="peers to run beside ModalMorph (none: ModalMorph alone)")
+    parser.add_argument("--element", choices=("sclaroff", "axial"), default=None,
+                        help="ModalMorph's element (default: the engine's)")
+    parser.add_argument("--kinds", nargs="*", choices=("contour", "cap", "lofted"),
+                        default=["contour", "cap", "lofted"],
+                        help="kinds of case drawn that are run (the others are skipped; the draws "
+                             "are the same)")
     args = parser.parse_args()
     P.preimport()
     methods = ["modalmorph"] + list(args.peers)
@@ -116,13 +123,16 @@ def main() -> None:
     scores: dict[str, list[float]] = {m: [] for m in methods}
     gaps = []
     for number in range(args.count):
+        if case_kind(number, args.seed) not in args.kinds:
+            continue
         try:
             case = draw_case(number, args.seed)
         except C.CaseUnavailable as why:
             print(f"skipped case {number}: {why}", file=sys.stderr)
             continue
         t0 = time.process_time()
-        row = {"modalmorph": case.score(modalmorph_positions(case, None)[0])["precision"]}
+        row = {"modalmorph": case.score(modalmorph_positions(case, None, element=args.element)[0])
+               ["precision"]}
         seconds = time.process_time() - t0
         for peer in args.peers:
             row[peer] = case.score(peer_positions(case, peer)[0])["precision"]

@@ -13,7 +13,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 import modalmorph as mm
-from modalmorph.correspond import matching, refine
+from modalmorph.correspond import matching, refine, vertices
 from modalmorph.fem.modes import gaussian_modes
 from modalmorph.geometry import Similarity, fit_similarity, frame_of
 from modalmorph.materials import material_from
@@ -163,11 +163,12 @@ def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
 def test_real_slices_keep_their_scanner_orientation(element):
     """Sunnybrook HF (CC0, embedded) ED -> ES slices 1 and 4 at full resolution, one scanner
     frame: the matched positions' rotation stays small.  Sclaroff's element: the similarity-first
-    path alone turned them by 40 and 29 degrees before its rotation prior (now 6 and 12).  Bars:
+    path alone turned them by 40 and 29 degrees before its rotation prior (now 6 and 13).  Bars:
     their uninformative modal matches (objective 0.98) turned them by 48 and 19 degrees as the
-    registration's start (now 16 and 7, from the given orientation).  The third contour path (no
-    rotation prior), kept by sigma^2 alone, turned them by 41 and 30 (Sclaroff) and 39 and 28
-    degrees (bars); its fit needs too much deformation here to be kept (CONGRUENT_ENERGY)."""
+    registration's start; from the given orientation 18 and 7; now from Sclaroff's element's modal
+    matches (objectives 0.26 and 0.28) 19.9 and 7.4, on both numpy/scipy stacks.  The third contour
+    path (no rotation prior), kept by sigma^2 alone, turned them by 41 and 30 (Sclaroff) and 39 and
+    28 degrees (bars); its fit needs too much deformation here to be kept (CONGRUENT_ENERGY)."""
     from importlib import resources
     pytest.importorskip("vtkmodules")
     from modalmorph.io.vtkio import read_polydata, shape_from_polydata
@@ -180,7 +181,9 @@ def test_real_slices_keep_their_scanner_orientation(element):
         m = mm.match(*shapes, element=element)
         turned = matching.rotation_angle(fit_similarity(shapes[0].points, m.positions).rotation)
         assert turned < 20.0, (i, turned)
-        assert (m.info["refine"]["start"] == "modal matches") == (element == "sclaroff")
+        assert m.info["refine"]["start"] == ("modal matches" if element == "sclaroff" else
+                                             "modal matches, of Sclaroff's element (the bars' are "
+                                             "uninformative)")
 
 
 def test_segment_points_lie_on_the_segments_with_their_normals():
@@ -510,6 +513,39 @@ def test_congruent_contour_turned_20_degrees_is_not_held_at_its_start():
     m = mm.match(c.source, c.target)
     score = c.score(m.positions)
     assert score["matched"] == 1.0 and score["precision"] >= 0.95
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_bar_contour_turned_26_degrees_starts_from_the_gaussian_modal_matches(element):
+    """Sunnybrook N slice 2 ED (CC0, embedded), 74 -> 78 points, warped, turned 26 deg, scale 0.88
+    (drawn as case 15 of ``bench/bench_sweep.py --seed 23``, parameters rounded).  The bar truss's
+    own modal matches are uninformative on a contour, so its registration started from the given
+    orientation and kept it (precision 0.00); it now starts from Sclaroff's element's modal
+    matches, as Sclaroff's element does (measured 1.00 with either element)."""
+    pytest.importorskip("vtkmodules")
+    import cases
+    full = cases.sunnybrook_contour("SC-N-02", 2, "ED")
+    c = cases.contour_case("turned bars", full, 74, 78, cases.Warp(bend=0.0018, amplitude=0.044, seed=115914087),
+                           cases.Pose(angle_deg=26.4, scale=0.876, shift=0.136, seed=115914087), (0.28, 0.80),
+                           "Sunnybrook contour", cases.SUNNYBROOK_DATA, symmetric=True)
+    m = mm.match(c.source, c.target, element=element)
+    score = c.score(m.positions)
+    assert score["matched"] == 1.0 and score["precision"] >= 0.95
+    assert m.info["refine"]["start"].startswith("modal matches")
+    assert ("Sclaroff's element" in m.info["refine"]["start"]) == (element == "axial")
+    if element == "axial":
+        assert m.info["modal_objective"] > vertices.INFORMATIVE_OBJECTIVE
+        assert m.info["refine"]["start_objective"] <= vertices.INFORMATIVE_OBJECTIVE
+
+
+def test_bar_surfaces_keep_the_given_orientation_start():
+    """In 3D the bars' uninformative modal matches still leave the given orientation as the start
+    (the Gaussian element's start traded gains for spun CAP epicardia there)."""
+    s = synthetic.surface_pair(60, 50, angle_deg=10.0, seed=0)
+    m = mm.match(s.source, s.target, element="axial")
+    if m.info["modal_objective"] > vertices.INFORMATIVE_OBJECTIVE:
+        assert m.info["refine"]["start"] == "given orientation (modal matches uninformative)"
+    assert "start_objective" not in m.info["refine"]
 
 
 @pytest.mark.parametrize("energy, ratio, kept", [(0.001, 0.99, "free"), (0.001, 0.999, "held"),

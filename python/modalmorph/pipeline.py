@@ -32,7 +32,7 @@ from .threads import blas_threads_for
 from .correspond.unmatched import node_targets
 from .correspond.foldfree import fold_free_goals
 from .correspond.refine import DEFORMATION_MODES
-from .correspond.vertices import refined_vertices
+from .correspond.vertices import INFORMATIVE_OBJECTIVE, refined_vertices
 
 Progress = Optional[Callable[[float, str], None]]
 
@@ -258,9 +258,44 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
     given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
-    match = _vertex_matches(models, match, opts, given)
+    start = None
+    objective = info["modal_objective"]
+    if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
+            and objective is not None and objective > INFORMATIVE_OBJECTIVE):
+        start = _gaussian_start(models, opts)
+    match = _vertex_matches(models, match, opts, given, start)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
+
+
+def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, Optional[np.ndarray]]:
+    """The registration's start for a pair of bar contours whose own modal matches are
+    uninformative: the modal matching of Sclaroff's element on the same shapes (its models built
+    with the same options), as (vertex matches, objective, the given orientation's matches or
+    None), the form of :func:`modalmorph.correspond.vertices.refined_vertices`'s arguments.
+
+    On contours the truss's modal objective is 0.58-1.13 (uninformative), so its registration
+    started from the given orientation, which a turn of 20-30 degrees defeats: 7 of the 31 drawn
+    real contours of ``bench/bench_sweep.py --seed 2026`` and ``--seed 7`` ended at precision
+    0.02 or less where Sclaroff's element had 0.81-1.00.  The Gaussian element's modal matches
+    are the descriptor of Sclaroff and Pentland's method; as the bars' start they lift those
+    contours and the bench's five from a precision sum of 26.9 to 32.6, and the 37 contours of
+    seeds 11 and 23, drawn afterwards, from 27.1 to 33.8 with no loss above 0.05
+    (docs/correspondence.md, *Bars on turned near-circular contours*).  Surfaces keep the given
+    orientation: there the same start traded gains on lofted LVs for spun CAP epicardia (50 drawn
+    surfaces: 41.2 -> 41.0).
+    """
+    gaussian = make_options(**dict(opts.to_dict(), element="sclaroff"))
+    models = _build(models.source, models.target, gaussian, None, {})
+    count = default_match_modes(models.modes1, models.modes2, 2, "sclaroff")
+    dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT
+    mm = (modal_match if dense else candidate_match)(models.X1, models.X2, models.modes1,
+                                                      models.modes2, count, gaussian.assignment,
+                                                      gaussian.max_affinity)
+    finite = mm.affinity[np.isfinite(mm.affinity)]
+    objective = float(np.mean(finite)) if finite.size else float("inf")
+    given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
+    return _vertex_index(models, mm.target_index), objective, given
 
 
 def _vertex_index(models: _Models, node_index: np.ndarray) -> np.ndarray:
@@ -280,23 +315,32 @@ def _radius(models: _Models, opts: Options) -> float:
 
 
 def _vertex_matches(models: _Models, match: Match, opts: Options,
-                    given: Optional[np.ndarray] = None) -> Match:
+                    given: Optional[np.ndarray] = None,
+                    start: Optional[tuple[np.ndarray, float, Optional[np.ndarray]]] = None) -> Match:
     """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
     registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
     ``refine='none'`` the paper's targets (:func:`node_targets`).  ``given``: when a turned start
     won the modal matching, the vertex matches of the run from the given orientation (see
-    :func:`modalmorph.correspond.vertices.refined_vertices`), else None."""
+    :func:`modalmorph.correspond.vertices.refined_vertices`), else None.  ``start``: the
+    registration starts from these (vertex matches, modal objective, given) instead of ``match``'s
+    own (:func:`_gaussian_start`); None: from ``match``'s."""
     S, T = models.source, models.target
     if opts.refine == "none":
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
-    vm = refined_vertices(S, T, models.frame1, models.modes1, match.target_index,
+    index, objective = match.target_index, match.info.get("modal_objective")
+    if start is not None:
+        index, objective, given = start
+    vm = refined_vertices(S, T, models.frame1, models.modes1, index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          match.info.get("modal_objective"), given)
+                          objective, given)
+    refine_info = vm.info if start is None else dict(
+        vm.info, start=f"{vm.info['start']}, of Sclaroff's element (the bars' are uninformative)",
+        start_objective=objective)
     sim = fit_similarity(S.points, vm.positions)
     return replace(match, target_index=vm.target_index, rotation=sim.rotation, scale=sim.scale,
                    translation=sim.translation, positions=vm.positions, confidence=vm.confidence,
-                   info=dict(match.info, refine=vm.info))
+                   info=dict(match.info, refine=refine_info))
 
 
 def confident(match: Match, source_points: np.ndarray, min_confidence: float) -> Match:

@@ -538,6 +538,23 @@ def test_bar_contour_turned_26_degrees_starts_from_the_gaussian_modal_matches(el
         assert m.info["refine"]["start_objective"] <= vertices.INFORMATIVE_OBJECTIVE
 
 
+def test_bar_contour_without_a_gaussian_model_starts_from_the_given_orientation(monkeypatch):
+    """When Sclaroff's model of the bars' contours fails (a ModalMorphError), the bars'
+    registration starts from the given orientation, as it did before that start existed."""
+    from modalmorph import pipeline
+    from modalmorph.errors import ModalMorphError
+
+    def refuse(models, opts):
+        raise ModalMorphError("no Gaussian model here")
+
+    monkeypatch.setattr(pipeline, "_gaussian_start", refuse)
+    c = synthetic.contour_pair(40, 36, angle_deg=5.0, seed=2)
+    m = mm.match(c.source, c.target, element="axial")
+    assert m.info["modal_objective"] > vertices.INFORMATIVE_OBJECTIVE
+    assert m.info["refine"]["start"] == "given orientation (modal matches uninformative)"
+    assert np.all(m.target_index >= 0)
+
+
 def test_bar_surfaces_keep_the_given_orientation_start():
     """In 3D the bars' uninformative modal matches still leave the given orientation as the start
     (the Gaussian element's start traded gains for spun CAP epicardia there)."""

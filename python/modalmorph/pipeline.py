@@ -262,7 +262,12 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     objective = info["modal_objective"]
     if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
             and objective is not None and objective > INFORMATIVE_OBJECTIVE):
-        start = _gaussian_start(models, opts)
+        try:
+            start = _gaussian_start(models, opts)
+        except ModalMorphError:
+            # A Gaussian model the bars' shapes cannot carry (e.g. too few modal matches): the
+            # bars' registration then starts from the given orientation, as it would without it.
+            start = None
     match = _vertex_matches(models, match, opts, given, start)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
@@ -285,7 +290,9 @@ def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, 
     orientation: there the same start traded gains on lofted LVs for spun CAP epicardia (50 drawn
     surfaces: 41.2 -> 41.0).
     """
-    gaussian = make_options(**dict(opts.to_dict(), element="sclaroff"))
+    # scale='auto': the descriptor takes the reduced path where a dense Gaussian model would be
+    # refused, whatever the bars were asked for (their own path is unaffected).
+    gaussian = make_options(**dict(opts.to_dict(), element="sclaroff", scale="auto"))
     models = _build(models.source, models.target, gaussian, None, {})
     count = default_match_modes(models.modes1, models.modes2, 2, "sclaroff")
     dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT

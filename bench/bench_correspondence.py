@@ -10,8 +10,9 @@ vertices whose matched target point lies within 1.5 median target spacings of th
 share, median error over the target's bounding-box diagonal, and the CPU seconds of the call
 (after import; every method single-threaded, each in its own forked process under a CPU budget
 and a memory cap, so one slow peer cannot hang the bench; wall seconds go to the JSON).
-ModalMorph runs on the shapes as given; the peers after centring and scaling both sides, and
-their registered source points are projected onto the target surface (ModalMorph's paper-only
+ModalMorph runs on the shapes as given (paper-only and refined with its default element, and
+refined with the bar truss, ``element='axial'``); the peers after centring and scaling both sides,
+and their registered source points are projected onto the target surface (ModalMorph's paper-only
 matches are target vertices; its refined matches are points of the target surface).  ``--large``
 adds the Conte69 series 10k -> 100k vertices for ModalMorph (CPU and wall time, peak memory,
 median error; the 100k pair also with a 20-frame morph) and the peers that scale to it.
@@ -50,6 +51,8 @@ import modalmorph as mm  # noqa: E402
 from modalmorph.geometry import frame_of  # noqa: E402
 
 PAPER, REFINED = "ModalMorph paper-only", "ModalMorph refined"
+#: The refined matcher with the bar truss (element='axial'), the other element.
+REFINED_BARS = "ModalMorph refined, bars"
 
 
 def has_refiner() -> bool:
@@ -205,7 +208,8 @@ def methods() -> list[tuple[str, object, tuple]]:
     """(label, function, extra args) of every method, ModalMorph first."""
     out = []
     if has_refiner():
-        out += [(PAPER, modalmorph_positions, ("none",)), (REFINED, modalmorph_positions, (None,))]
+        out += [(PAPER, modalmorph_positions, ("none",)), (REFINED, modalmorph_positions, (None,)),
+                (REFINED_BARS, modalmorph_positions, (None, 0, "axial"))]
     else:
         out += [(PAPER + " (default; no refiner on this commit)", modalmorph_positions, (None,))]
     out += [(name, peer_positions, (name,)) for name in P.PEERS]
@@ -316,10 +320,12 @@ def case_table(cases: list[C.Case], rows: list[dict]) -> str:
 
 
 def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
-    """Per case: ModalMorph (refined when present) against the most precise peer."""
+    """Per case: ModalMorph (refined when present) against the most precise peer, and the
+    refined matcher with bars when it ran."""
     lines = ["| case | nodes | ModalMorph precision / matched / CPU s | best peer | its precision / CPU s | "
-             "ModalMorph at least as precise | speed-up vs best peer (CPU) |",
-             "|---|---|---|---|---|---|---|"]
+             "ModalMorph at least as precise | speed-up vs best peer (CPU) | with bars: precision / "
+             "CPU s, at least as precise |",
+             "|---|---|---|---|---|---|---|---|"]
     for c in cases:
         mine = [r for r in rows if r["case"] == c.name and r["method"].startswith("ModalMorph")
                 and r["status"] == "ok"]
@@ -331,10 +337,15 @@ def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
         me = mine[0]
         best = max(peer, key=lambda r: (r["precision"] * r["matched"], -r["median_error"]))
         ok = me["precision"] >= best["precision"] and me["matched"] >= 0.95
+        bars = [r for r in rows if r["case"] == c.name and r["method"] == REFINED_BARS
+                and r["status"] == "ok"]
+        bars_cell = "" if not bars else (
+            f"{bars[0]['precision']:.3f} / {bars[0]['seconds']:.2f}, "
+            f"{'yes' if bars[0]['precision'] >= best['precision'] and bars[0]['matched'] >= 0.95 else '**no**'}")
         lines.append(f"| {c.name} | {c.source.n} → {c.target.n} | {me['precision']:.3f} / "
                      f"{me['matched']:.2f} / {me['seconds']:.2f} | {best['method']} | "
                      f"{best['precision']:.3f} / {best['seconds']:.2f} | {'yes' if ok else '**no**'} | "
-                     f"{best['seconds'] / max(me['seconds'], 1e-9):.1f}× |")
+                     f"{best['seconds'] / max(me['seconds'], 1e-9):.1f}× | {bars_cell} |")
     return "\n".join(lines)
 
 

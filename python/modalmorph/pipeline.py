@@ -287,8 +287,8 @@ def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, 
     contours and the bench's five from a precision sum of 26.9 to 32.6, and the 37 contours of
     seeds 11 and 23, drawn afterwards, from 27.1 to 33.8 with no loss above 0.05
     (docs/correspondence.md, *Bars on turned near-circular contours*).  Surfaces keep the given
-    orientation: there the same start traded gains on lofted LVs for spun CAP epicardia (50 drawn
-    surfaces: 41.2 -> 41.0).
+    orientation: there the same start traded gains on lofted LVs for spun CAP epicardia (the
+    bench's 4 surfaces and 46 drawn ones: precision sum 41.2 -> 41.0).
     """
     # scale='auto': the descriptor takes the reduced path where a dense Gaussian model would be
     # refused, whatever the bars were asked for (their own path is unaffected).

@@ -292,17 +292,17 @@ def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, 
     """
     # scale='auto': the descriptor takes the reduced path where a dense Gaussian model would be
     # refused, whatever the bars were asked for (their own path is unaffected).
-    gaussian = make_options(**dict(opts.to_dict(), element="sclaroff", scale="auto"))
-    models = _build(models.source, models.target, gaussian, None, {})
-    count = default_match_modes(models.modes1, models.modes2, 2, "sclaroff")
-    dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT
-    mm = (modal_match if dense else candidate_match)(models.X1, models.X2, models.modes1,
-                                                      models.modes2, count, gaussian.assignment,
-                                                      gaussian.max_affinity)
+    options = make_options(**dict(opts.to_dict(), element="sclaroff", scale="auto"))
+    gaussian = _build(models.source, models.target, options, None, {})
+    count = default_match_modes(gaussian.modes1, gaussian.modes2, gaussian.X1.shape[1], "sclaroff")
+    dense = gaussian.X1.shape[0] * gaussian.X2.shape[0] <= DENSE_AFFINITY_LIMIT
+    mm = (modal_match if dense else candidate_match)(gaussian.X1, gaussian.X2, gaussian.modes1,
+                                                      gaussian.modes2, count, options.assignment,
+                                                      options.max_affinity)
     finite = mm.affinity[np.isfinite(mm.affinity)]
     objective = float(np.mean(finite)) if finite.size else float("inf")
-    given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
-    return _vertex_index(models, mm.target_index), objective, given
+    given = None if mm.given_index is None else _vertex_index(gaussian, mm.given_index)
+    return _vertex_index(gaussian, mm.target_index), objective, given
 
 
 def _vertex_index(models: _Models, node_index: np.ndarray) -> np.ndarray:

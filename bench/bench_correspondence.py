@@ -319,6 +319,12 @@ def case_table(cases: list[C.Case], rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def _as_precise(row: dict, best: dict) -> bool:
+    """Issue 9's bar for a ModalMorph row against the best peer's: at least its precision, with
+    at least 95 % of the vertices matched."""
+    return row["precision"] >= best["precision"] and row["matched"] >= 0.95
+
+
 def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
     """Per case: ModalMorph (refined when present) against the most precise peer, and the
     refined matcher with bars when it ran."""
@@ -336,12 +342,11 @@ def summary_table(cases: list[C.Case], rows: list[dict]) -> str:
             continue
         me = mine[0]
         best = max(peer, key=lambda r: (r["precision"] * r["matched"], -r["median_error"]))
-        ok = me["precision"] >= best["precision"] and me["matched"] >= 0.95
+        ok = _as_precise(me, best)
         bars = [r for r in rows if r["case"] == c.name and r["method"] == REFINED_BARS
                 and r["status"] == "ok"]
-        bars_cell = "" if not bars else (
-            f"{bars[0]['precision']:.3f} / {bars[0]['seconds']:.2f}, "
-            f"{'yes' if bars[0]['precision'] >= best['precision'] and bars[0]['matched'] >= 0.95 else '**no**'}")
+        bars_cell = "" if not bars else (f"{bars[0]['precision']:.3f} / {bars[0]['seconds']:.2f}, "
+                                         f"{'yes' if _as_precise(bars[0], best) else '**no**'}")
         lines.append(f"| {c.name} | {c.source.n} → {c.target.n} | {me['precision']:.3f} / "
                      f"{me['matched']:.2f} / {me['seconds']:.2f} | {best['method']} | "
                      f"{best['precision']:.3f} / {best['seconds']:.2f} | {'yes' if ok else '**no**'} | "

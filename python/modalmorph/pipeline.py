@@ -3,11 +3,12 @@ transitional shapes out.  Everything here is orchestration; the numerics live in
 calls."""
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Callable, Optional
+from typing import Callable, Iterator, Optional
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -185,8 +186,11 @@ def _tick(progress: Progress, fraction: float, message: str) -> None:
         progress(float(fraction), message)
 
 
-def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict) -> _Models:
-    """Both models and their modes, from shapes validated by :func:`prepare_shapes`."""
+def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict,
+           matching_only: bool = False) -> _Models:
+    """Both models and their modes, from shapes validated by :func:`prepare_shapes`.
+    ``matching_only``: the models serve the modal matching alone (:func:`_gaussian_start`), so the
+    source too gets only the lowest modes the matching reads, as the target does."""
     t0 = time.perf_counter()
     f1, f2 = frame_of(S.points), frame_of(T.points)
     X1, X2 = f1.apply(S.points), f2.apply(T.points)
@@ -216,6 +220,8 @@ def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict)
     match_count = opts.match_modes or wanted_match_modes(dim, opts.element)
     lowest = (rigid + max(match_count, DEFORMATION_MODES)
               if opts.element == "sclaroff" and plan.nodes is not None else None)
+    if matching_only:
+        lowest = rigid + match_count
     problem1 = None if lowest is None else _sclaroff_problem(X1, opts, sigma)
     modes1, truss1 = _modes(S, X1, opts, sigma, plan, count=lowest, problem=problem1)
     _tick(progress, 0.35, "target modes")
@@ -232,10 +238,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     t0 = time.perf_counter()
     count = opts.match_modes or default_match_modes(models.modes1, models.modes2, models.X1.shape[1],
                                                     opts.element)
-    dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT
-    matcher = modal_match if dense else candidate_match
-    mm = matcher(models.X1, models.X2, models.modes1, models.modes2, count, opts.assignment,
-                 opts.max_affinity)
+    mm, objective = _modal_matching(models, count, opts)
     m = mm.target_index >= 0
     if np.count_nonzero(m) < models.X1.shape[1] + 1:
         raise ModalMorphError(f"only {int(np.count_nonzero(m))} nodes could be matched; the shapes "
@@ -247,8 +250,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     nearest = cKDTree(models.source.points[src]).query(models.source.points)[1]
     aff = mm.affinity[nearest]
     sim = fit_similarity(models.source.points[src[m]], models.target.points[dst[mm.target_index[m]]])
-    finite = mm.affinity[np.isfinite(mm.affinity)]
-    info = dict(mm.info, modal_objective=float(np.mean(finite)) if finite.size else None,
+    info = dict(mm.info, modal_objective=objective,
                 sigma=None if models.sigma is None else models.sigma * models.frame1.scale,
                 target_sigma=None if models.sigma2 is None else models.sigma2 * models.frame2.scale,
                 source_modes=_mode_info(models.modes1), target_modes=_mode_info(models.modes2),
@@ -259,7 +261,6 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
                   scale=sim.scale, translation=sim.translation, info=info)
     given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
     start = None
-    objective = info["modal_objective"]
     if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
             and objective is not None and objective > INFORMATIVE_OBJECTIVE):
         try:
@@ -271,6 +272,18 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
     match = _vertex_matches(models, match, opts, given, start)
     timings["matching"] = time.perf_counter() - t0
     return match, mm
+
+
+def _modal_matching(models: _Models, count: int, opts: Options) -> tuple[ModalMatch, Optional[float]]:
+    """The modal matching of the models' nodes on ``count`` modes (the dense affinity while it is
+    small enough, else :func:`modalmorph.correspond.candidates.candidate_match`) and its objective,
+    the mean finite affinity of each source node to its partner (None when none is finite)."""
+    dense = models.X1.shape[0] * models.X2.shape[0] <= DENSE_AFFINITY_LIMIT
+    mm = (modal_match if dense else candidate_match)(models.X1, models.X2, models.modes1,
+                                                      models.modes2, count, opts.assignment,
+                                                      opts.max_affinity)
+    finite = mm.affinity[np.isfinite(mm.affinity)]
+    return mm, float(np.mean(finite)) if finite.size else None
 
 
 def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, Optional[np.ndarray]]:
@@ -293,16 +306,12 @@ def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, 
     # scale='auto': the descriptor takes the reduced path where a dense Gaussian model would be
     # refused, whatever the bars were asked for (their own path is unaffected).
     options = make_options(**dict(opts.to_dict(), element="sclaroff", scale="auto"))
-    gaussian = _build(models.source, models.target, options, None, {})
+    gaussian = _build(models.source, models.target, options, None, {}, matching_only=True)
     count = default_match_modes(gaussian.modes1, gaussian.modes2, gaussian.X1.shape[1], "sclaroff")
-    dense = gaussian.X1.shape[0] * gaussian.X2.shape[0] <= DENSE_AFFINITY_LIMIT
-    mm = (modal_match if dense else candidate_match)(gaussian.X1, gaussian.X2, gaussian.modes1,
-                                                      gaussian.modes2, count, options.assignment,
-                                                      options.max_affinity)
-    finite = mm.affinity[np.isfinite(mm.affinity)]
-    objective = float(np.mean(finite)) if finite.size else float("inf")
+    mm, objective = _modal_matching(gaussian, count, options)
     given = None if mm.given_index is None else _vertex_index(gaussian, mm.given_index)
-    return _vertex_index(gaussian, mm.target_index), objective, given
+    return (_vertex_index(gaussian, mm.target_index), float("inf") if objective is None else objective,
+            given)
 
 
 def _vertex_index(models: _Models, node_index: np.ndarray) -> np.ndarray:
@@ -462,14 +471,21 @@ class Morpher:
             timings["matching"] = timings.get("matching", 0.0) + time.perf_counter() - t0
         return self._confident[1], mm
 
+    @contextlib.contextmanager
+    def _solving(self, source, target, opts: Options, progress: Progress,
+                 timings: dict) -> Iterator[_Models]:
+        """The shapes prepared and their models (:meth:`_models_for`), with the block that solves
+        from them run under :func:`modalmorph.threads.blas_threads_for` the pair's size."""
+        t0 = time.perf_counter()
+        S, T = prepare_shapes(source, target, opts.dim)
+        with blas_threads_for(max(S.n, T.n)):
+            yield self._models_for(S, T, opts, progress, timings, time.perf_counter() - t0)
+
     def match(self, source, target, progress: Progress = None, **options) -> Match:
         """:func:`match`, reusing the models of the previous call when they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        t0 = time.perf_counter()
-        S, T = prepare_shapes(source, target, opts.dim)
-        with blas_threads_for(max(S.n, T.n)):
-            models = self._models_for(S, T, opts, progress, timings, time.perf_counter() - t0)
+        with self._solving(source, target, opts, progress, timings) as models:
             result, _ = self._match_for(models, opts, progress, timings)
         _tick(progress, 1.0, "done")
         return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
@@ -479,10 +495,7 @@ class Morpher:
         they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        t0 = time.perf_counter()
-        S, T = prepare_shapes(source, target, opts.dim)
-        with blas_threads_for(max(S.n, T.n)):
-            models = self._models_for(S, T, opts, progress, timings, time.perf_counter() - t0)
+        with self._solving(source, target, opts, progress, timings) as models:
             result, mm = self._match_for(models, opts, progress, timings)
             # The goals' fit reads the models, the correspondence and modes_fraction only: a
             # change of the motion's options (damping, k, ...) re-solves from it.

@@ -24,6 +24,7 @@ from typing import Iterator
 #: Largest shape (vertices, the larger of source and target) solved with one BLAS thread.
 SINGLE_THREAD_VERTICES = 1000
 
+#: threadpoolctl's controller once made; False once its import failed; None before the first use.
 _controller = None
 
 
@@ -39,7 +40,7 @@ def _blas_controller():
             _controller = False
         else:
             _controller = ThreadpoolController()
-    return _controller or None
+    return None if _controller is False else _controller
 
 
 @contextlib.contextmanager

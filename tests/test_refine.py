@@ -388,6 +388,26 @@ def test_near_symmetric_axes_are_found_from_the_principal_variances():
     assert len(matching.start_rotations(spheroid)) == 9 and len(matching.start_rotations(u * [2, 1, .5])) == 7
 
 
+def test_spin_starts_are_the_turns_about_an_axis_of_near_symmetry():
+    """Of the starts of start_rotations, those about the near-symmetry axis (the first principal
+    pair about x, ascending variances: x is the last axis) and the two extra ones are spins."""
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(2000, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    spheroid = u * [2.0, 1.0, 1.03]
+    spins = matching.spin_starts(spheroid)
+    starts = matching.start_rotations(spheroid)
+    assert spins.tolist() == [False] * 5 + [True] * 4
+    axis = matching.near_symmetric_axes(spheroid)[0]
+    for R, spin in zip(starts[1:], spins[1:]):
+        turned_axis = Rotation.from_matrix(R).as_rotvec()
+        assert (abs(turned_axis @ axis) / np.linalg.norm(turned_axis) > 0.999) == spin
+    assert not matching.spin_starts(u * [2.0, 1.0, 0.5]).any()
+    circle = np.column_stack([np.cos(np.linspace(0, 6, 40)), np.sin(np.linspace(0, 6, 40))])
+    assert matching.spin_starts(circle).tolist() == [False] + [True] * 4
+    assert not matching.spin_starts(circle * [2.0, 1.0]).any()
+
+
 @pytest.mark.parametrize("turned, wins", [(0.95, 0), (0.89, 1)])
 def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypatch, turned, wins):
     """Objectives 1.0 (given orientation) and ``turned`` (the first turned start): the turned run
@@ -406,12 +426,16 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
     np.testing.assert_allclose(run[3], calls[wins])
 
 
-@pytest.mark.parametrize("dim, ratio, kept", [(3, 0.90, "turned"), (3, 0.97, "given"), (2, 1.5, "turned")])
+@pytest.mark.parametrize("dim, ratio, kept, spin", [(3, 0.90, "turned", False), (3, 0.97, "given", False),
+                                                   (2, 1.5, "turned", False), (3, 0.5, "given", True),
+                                                   (2, 1.5, "turned", True)])
 def test_a_turned_start_keeps_its_registration_in_3d_only_if_that_fits_clearly_better(
-        monkeypatch, dim, ratio, kept):
+        monkeypatch, dim, ratio, kept, spin):
     """With the given orientation's matches beside a turned start's, a 3D refinement registers
     from both and keeps the turned start's only when its sigma^2 is below (1 - TURNED_MARGIN) of
-    the other's (here ``ratio`` of it); a contour keeps the turned start's without the second run."""
+    the other's (here ``ratio`` of it); a contour keeps the turned start's without the second run.
+    A 3D turned start that spun the source about an axis of near-symmetry (``spin``) is not
+    registered at all, however well it would fit: the given orientation's matches are the start."""
     from modalmorph.correspond import vertices
     from modalmorph.options import make_options
     from modalmorph.pipeline import _build
@@ -429,9 +453,14 @@ def test_a_turned_start_keeps_its_registration_in_3d_only_if_that_fits_clearly_b
 
     monkeypatch.setattr(vertices, "register_vertices", fake)
     vm = vertices.refined_vertices(p.source, p.target, models.frame1, models.modes1, turned_index,
-                                   modal_objective=0.1, given_index=given_index)
+                                   modal_objective=0.1, given_index=given_index, spin=spin)
     V1 = models.frame1.apply(p.source.points)
     V2 = frame_of(p.target.points).apply(p.target.points)
+    if dim == 3 and spin:
+        assert len(starts) == 1 and vm.info["iterations"] == 10
+        np.testing.assert_allclose(starts[0].rotation, fit_similarity(V1, V2[given_index]).rotation)
+        assert "spun the source about an axis of near-symmetry" in vm.info["start"]
+        return
     want = fit_similarity(V1, V2[turned_index])
     np.testing.assert_allclose(starts[0].rotation, want.rotation)
     assert len(starts) == (2 if dim == 3 else 1)
@@ -602,6 +631,25 @@ def test_near_symmetric_ventricle_keeps_the_given_orientation():
     spacing = np.median(np.sort(np.linalg.norm(T.points[:, None] - T.points[None], axis=2), axis=1)[:, 1])
     err = np.linalg.norm(m.positions - T.points, axis=1)
     assert np.mean(err <= 1.5 * spacing) >= 0.7
+
+
+def test_a_spun_epicardium_registers_from_the_given_orientation():
+    """Drawn case 01 of ``bench/bench_sweep.py --seed 41`` (CAP epicardium ES -> ED, 519 -> 423
+    vertices, turned 9.6 degrees): a start spun 21 degrees about the long axis wins the modal
+    objective by 14 %, and its registration would fit 44 % better in sigma^2 while being wrong
+    (precision 0.76); the refinement registers from the given orientation's matches alone (0.94;
+    rigid CPD 1.00)."""
+    pytest.importorskip("vtkmodules")
+    import cases
+    from bench_sweep import draw_case
+    try:
+        case = draw_case(1, 41)
+    except cases.CaseUnavailable as e:
+        pytest.skip(str(e))
+    m = mm.match(case.source, case.target)
+    assert m.info["orientation"]["start"] != 0 and m.info["orientation"]["spin"]
+    assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.9
 
 
 # ----------------------------------------------------------------------------- every vertex, invariances

@@ -345,11 +345,12 @@ def _vertex_matches(models: _Models, match: Match, opts: Options,
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
     index, objective = match.target_index, match.info.get("modal_objective")
+    spin = bool(match.info.get("orientation", {}).get("spin", False))
     if start is not None:
-        index, objective, given = start
+        (index, objective, given), spin = start, False       # a contour's start: the 3D rule is moot
     vm = refined_vertices(S, T, models.frame1, models.modes1, index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          objective, given)
+                          objective, given, spin)
     refine_info = vm.info if start is None else dict(
         vm.info, start=f"{vm.info['start']}, of Sclaroff's element (the bars' are uninformative)",
         start_objective=objective)

@@ -234,15 +234,15 @@ def near_symmetric_axes(X: np.ndarray) -> list[np.ndarray]:
 
 def _near_symmetric(values: np.ndarray, vectors: np.ndarray) -> list[np.ndarray]:
     """:func:`near_symmetric_axes` from the principal variances and axes."""
-    values = np.maximum(values, np.finfo(float).tiny)
     if values.size == 2:
-        return [np.array([0.0, 0.0, 1.0])] if values[1] / values[0] <= SYMMETRY_RATIO else []
-    axes = []
-    for k in range(3):
-        a, b = np.delete(values, k)
-        if max(a, b) / min(a, b) <= SYMMETRY_RATIO:
-            axes.append(vectors[:, k])
-    return axes
+        return [np.array([0.0, 0.0, 1.0])] if _symmetric(values) else []
+    return [vectors[:, k] for k in range(3) if _symmetric(np.delete(values, k))]
+
+
+def _symmetric(pair: np.ndarray) -> bool:
+    """Whether two principal variances are within :data:`SYMMETRY_RATIO` of each other."""
+    a, b = np.maximum(pair, np.finfo(float).tiny)
+    return bool(max(a, b) / min(a, b) <= SYMMETRY_RATIO)
 
 
 def start_rotations(X: np.ndarray) -> list[np.ndarray]:
@@ -261,6 +261,18 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
     axes = [axis for axis in vectors.T for _ in (a, -a)] + [axis for axis in symmetric for _ in (a, -a)]
     angles = [a, -a] * 3 + [2 * a, -2 * a] * len(symmetric)
     return [np.eye(3)] + _turns(axes, angles)
+
+
+def spin_starts(X: np.ndarray) -> np.ndarray:
+    """Boolean (len(start_rotations(X)),): whether each start of :func:`start_rotations` turns
+    about an axis of near-symmetry of the source X (:func:`near_symmetric_axes`), i.e. spins it
+    where the modal affinity barely sees a spin; False for the identity.  In 2D every turn is
+    about the normal, so the turned starts are spins exactly when the contour is near-circular."""
+    values = _principal(X)[0]
+    if X.shape[1] == 2:
+        return np.array([False] + [_symmetric(values)] * (4 if _symmetric(values) else 2))
+    about = [_symmetric(np.delete(values, k)) for k in range(3)]
+    return np.array([False] + [b for b in about for _ in (0, 1)] + [True] * (2 * sum(about)))
 
 
 def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
@@ -330,8 +342,9 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     exactly as if it had not been stopped, up to :data:`MAX_ITERATIONS`, when that objective is
     below the given run's (else it is not resumed, and its screened objective is the turned one
     reported).  Returns what :func:`alternate` does, and its info in a dict ``orientation`` (which
-    start won, both objectives, and ``given_pairs``: the rows and columns of the run from the
-    given orientation)."""
+    start won, both objectives, ``spin``: whether the winning start turns about an axis of
+    near-symmetry (:func:`spin_starts`), and ``given_pairs``: the rows and columns of the run from
+    the given orientation)."""
     starts = start_rotations(X1)
     tree = cKDTree(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS, tree=tree)
@@ -351,7 +364,8 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
         best_score = _objective(best[0])
     if not best_score < (1.0 - ORIENTATION_MARGIN) * given_score:
         best, best_start = given, 0
-    orientation = dict(start=best_start, starts=len(starts), given_objective=given_score,
+    orientation = dict(start=best_start, starts=len(starts), spin=bool(spin_starts(X1)[best_start]),
+                       given_objective=given_score,
                        best_turned_objective=best_score if len(starts) > 1 else None,
                        turned_deg=rotation_angle(best[3]), given_pairs=given[1:3])
     return best + (orientation,)

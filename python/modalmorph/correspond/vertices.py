@@ -42,7 +42,15 @@ INFORMATIVE_OBJECTIVE = 0.5
 #: 15 times, and wherever the two orientations' results differed (11 times) the turned one was
 #: right, its sigma^2 as close as 0.1 % to the other's.  On the sweep as shipped (``--seed 2026``
 #: and ``--seed 7``, drawn afterwards) the check lifts two CAP epicardium pairs of seed 7 from
-#: 0.23 and 0.15 to 1.00 and changes no other 3D case.
+#: 0.23 and 0.15 to 1.00 and changes no other 3D case.  A start that spins the source about an
+#: axis of near-symmetry is not put to sigma^2 at all: the given orientation's matches are the
+#: start.  On the drawn surfaces of seeds 2026, 7, 11, 23 and 41 (about 100) a turned start won
+#: in 3D four times, each a spin about the ventricle's long axis and each wrong (precision 0.15-
+#: 0.76 against 0.94-1.00 from the given orientation); on one (seed 41, case 01) its registration
+#: fitted 44 % better, the modes absorbing a 13-degree error of the pose, so sigma^2 kept it.
+#: Turned starts about other axes keep the sigma^2 check: on ``synthetic.surface_pair`` turned 60
+#: degrees (no near-symmetry) they win and fit better, median error 0.10-0.22 rad against
+#: 0.10-0.28 from the given orientation.
 TURNED_MARGIN = 0.05
 
 
@@ -75,7 +83,7 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                      node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
                      sigma: Optional[float] = None,
                      modal_objective: Optional[float] = None,
-                     given_index: Optional[np.ndarray] = None) -> VertexMatch:
+                     given_index: Optional[np.ndarray] = None, spin: bool = False) -> VertexMatch:
     """Refine the modal matching of ``source`` to ``target`` and match every source vertex.
 
     Parameters
@@ -103,9 +111,13 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         run from the shapes' own orientation (same form).  In 3D the registration then also runs
         from those, and the turned start's is kept only if it fits clearly better
         (:data:`TURNED_MARGIN`).
+    spin : bool
+        Whether that turned start turned the source about an axis of near-symmetry
+        (:func:`modalmorph.correspond.matching.spin_starts`).  In 3D the registration then runs
+        from ``given_index`` alone (see :data:`TURNED_MARGIN`).
     """
     inputs = registration_inputs(source, target, frame1, modes1, node_index, nodes, sigma,
-                                 modal_objective, given_index)
+                                 modal_objective, given_index, spin)
     samples: dict = {}                     # the farthest-point samples, drawn once for every start
     regs = [register_vertices(inputs.V1, inputs.V2, inputs.Phi, inputs.lam, start, inputs.normals,
                               inputs.between, samples=samples) for start in inputs.starts]
@@ -133,7 +145,8 @@ class RegistrationInputs:
         (:func:`modalmorph.correspond.refine.vertex_basis`).
     starts : list of Similarity
         The registration's start; in 3D after a turned modal start, the given orientation's
-        matches' similarity second (:data:`TURNED_MARGIN`).
+        matches' similarity second (:data:`TURNED_MARGIN`), or alone when the turned start was a
+        spin about an axis of near-symmetry.
     chosen : str
         What the first start is (the registration info's ``start``).
     normals, between
@@ -154,21 +167,27 @@ class RegistrationInputs:
 def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                         node_index: np.ndarray, nodes: Optional[np.ndarray] = None,
                         sigma: Optional[float] = None, modal_objective: Optional[float] = None,
-                        given_index: Optional[np.ndarray] = None) -> RegistrationInputs:
+                        given_index: Optional[np.ndarray] = None,
+                        spin: bool = False) -> RegistrationInputs:
     """The registration's inputs of :func:`refined_vertices` (parameters as there)."""
     frame2 = frame_of(target.points)
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
+    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
     starts = [_matched_similarity(V1, V2, node_index) if informative else
               Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
     if (informative and given_index is not None and V1.shape[1] == 3
             and np.count_nonzero(given_index >= 0) > V1.shape[1]):
-        starts.append(_matched_similarity(V1, V2, given_index))
+        if spin:
+            starts = [_matched_similarity(V1, V2, given_index)]
+            chosen = ("modal matches from the given orientation (the turned start spun the source "
+                      "about an axis of near-symmetry)")
+        else:
+            starts.append(_matched_similarity(V1, V2, given_index))
     n1, n2 = vertex_normals(source), vertex_normals(target)
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())
-    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
     return RegistrationInputs(V1, V2, frame2, Phi, lam, starts, chosen, normals, between)
 
 

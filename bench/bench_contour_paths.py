@@ -102,11 +102,11 @@ def pair(source: Shape, target: Shape, **options) -> Pair:
     S, T = pipeline.prepare_shapes(source, target, opts.dim)
     models = pipeline._build(S, T, opts, None, {})
     match, modal = pipeline._match(models, make_options(**dict(options, refine="none")), None, {})
-    given = None if modal.given_index is None else pipeline._vertex_index(models, modal.given_index)
+    start = pipeline.registration_start(models, match, modal, opts)
     inputs = vertices.registration_inputs(
-        S, T, models.frame1, models.modes1, match.target_index,
+        S, T, models.frame1, models.modes1, start.index,
         models.X1 if models.nodes1 is not None else None, models.sigma,
-        match.info.get("modal_objective"), given)
+        start.objective, start.given, start.spin)
     return Pair(S, T, inputs)
 
 

@@ -259,17 +259,7 @@ def _match(models: _Models, opts: Options, progress: Progress, timings: dict) ->
         info.update(source_nodes=models.nodes1.tolist(), target_nodes=models.nodes2.tolist())
     match = Match(target_index=target_index, affinity=aff, rotation=sim.rotation,
                   scale=sim.scale, translation=sim.translation, info=info)
-    given = None if mm.given_index is None else _vertex_index(models, mm.given_index)
-    start = None
-    if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
-            and objective is not None and objective > INFORMATIVE_OBJECTIVE):
-        try:
-            start = _gaussian_start(models, opts)
-        except ModalMorphError:
-            # A Gaussian model the bars' shapes cannot carry (e.g. too few modal matches): the
-            # bars' registration then starts from the given orientation, as it would without it.
-            start = None
-    match = _vertex_matches(models, match, opts, given, start)
+    match = _vertex_matches(models, match, opts, registration_start(models, match, mm, opts))
     timings["matching"] = time.perf_counter() - t0
     return match, mm
 
@@ -330,30 +320,67 @@ def _radius(models: _Models, opts: Options) -> float:
     return opts.radius if opts.radius is not None else 2.0 * mean_spacing(models.target.points[models.target_nodes()])
 
 
-def _vertex_matches(models: _Models, match: Match, opts: Options,
-                    given: Optional[np.ndarray] = None,
-                    start: Optional[tuple[np.ndarray, float, Optional[np.ndarray]]] = None) -> Match:
+@dataclass(frozen=True)
+class RegistrationStart:
+    """Where the refinement starts (:func:`registration_start`), in the form of
+    :func:`modalmorph.correspond.vertices.refined_vertices`'s arguments.
+
+    Attributes
+    ----------
+    index : (n1,) int array
+        Modal matches, source vertex -> target vertex (-1 unmatched).
+    objective : float or None
+        Their matching's objective (None: none finite).
+    given : (n1,) int array or None
+        When a turned start won that matching: the matches of its run from the given
+        orientation; else None.
+    spin : bool
+        Whether that turned start spun the source about an axis of near-symmetry.
+    gaussian : bool
+        Whether the matches are Sclaroff's element's for a bar model (:func:`_gaussian_start`).
+    """
+
+    index: np.ndarray
+    objective: Optional[float]
+    given: Optional[np.ndarray]
+    spin: bool
+    gaussian: bool = False
+
+
+def registration_start(models: _Models, match: Match, modal: ModalMatch, opts: Options) -> RegistrationStart:
+    """The refinement's start for the modal matching ``modal`` of ``models`` (``match``: it as
+    vertex matches): its own matches, or for a pair of bar contours whose matches are
+    uninformative (objective above :data:`INFORMATIVE_OBJECTIVE`) Sclaroff's element's
+    (:func:`_gaussian_start`)."""
+    objective = match.info.get("modal_objective")
+    if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
+            and objective is not None and objective > INFORMATIVE_OBJECTIVE):
+        try:
+            # A contour: the 3D spin rule does not apply.
+            return RegistrationStart(*_gaussian_start(models, opts), spin=False, gaussian=True)
+        except ModalMorphError:
+            # A Gaussian model the bars' shapes cannot carry (e.g. too few modal matches): the
+            # bars' registration then starts from the given orientation, as it would without it.
+            pass
+    given = None if modal.given_index is None else _vertex_index(models, modal.given_index)
+    return RegistrationStart(match.target_index, objective, given,
+                             bool(match.info.get("orientation", {}).get("spin", False)))
+
+
+def _vertex_matches(models: _Models, match: Match, opts: Options, start: RegistrationStart) -> Match:
     """``match`` with every vertex's MatchedPosition and MatchConfidence: the modal-CPD
-    registration (:mod:`modalmorph.correspond.refine`) projected onto the target's cells, or with
-    ``refine='none'`` the paper's targets (:func:`node_targets`).  ``given``: when a turned start
-    won the modal matching, the vertex matches of the run from the given orientation (see
-    :func:`modalmorph.correspond.vertices.refined_vertices`), else None.  ``start``: the
-    registration starts from these (vertex matches, modal objective, given) instead of ``match``'s
-    own (:func:`_gaussian_start`); None: from ``match``'s."""
+    registration (:mod:`modalmorph.correspond.refine`) from ``start`` projected onto the
+    target's cells, or with ``refine='none'`` the paper's targets (:func:`node_targets`)."""
     S, T = models.source, models.target
     if opts.refine == "none":
         positions, _ = node_targets(S.points, T.points, match.target_index, _radius(models, opts))
         return replace(match, positions=positions, confidence=(match.target_index >= 0).astype(float))
-    index, objective = match.target_index, match.info.get("modal_objective")
-    spin = bool(match.info.get("orientation", {}).get("spin", False))
-    if start is not None:
-        (index, objective, given), spin = start, False       # a contour's start: the 3D rule is moot
-    vm = refined_vertices(S, T, models.frame1, models.modes1, index,
+    vm = refined_vertices(S, T, models.frame1, models.modes1, start.index,
                           models.X1 if models.nodes1 is not None else None, models.sigma,
-                          objective, given, spin)
-    refine_info = vm.info if start is None else dict(
+                          start.objective, start.given, start.spin)
+    refine_info = vm.info if not start.gaussian else dict(
         vm.info, start=f"{vm.info['start']}, of Sclaroff's element (the bars' are uninformative)",
-        start_objective=objective)
+        start_objective=start.objective)
     sim = fit_similarity(S.points, vm.positions)
     return replace(match, target_index=vm.target_index, rotation=sim.rotation, scale=sim.scale,
                    translation=sim.translation, positions=vm.positions, confidence=vm.confidence,

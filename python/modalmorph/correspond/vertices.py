@@ -48,6 +48,7 @@ INFORMATIVE_OBJECTIVE = 0.5
 #: in 3D four times, each a spin about the ventricle's long axis and each wrong (precision 0.15-
 #: 0.76 against 0.94-1.00 from the given orientation); on one (seed 41, case 01) its registration
 #: fitted 44 % better, the modes absorbing a 13-degree error of the pose, so sigma^2 kept it.
+#: Seeds 5, 13, 31 and 50, drawn afterwards: seven more 3D wins, all such spins and all wrong.
 #: Turned starts about other axes keep the sigma^2 check: on ``synthetic.surface_pair`` turned 60
 #: degrees (no near-symmetry) they win and fit better, median error 0.10-0.22 rad against
 #: 0.10-0.28 from the given orientation.

@@ -51,7 +51,7 @@ INFORMATIVE_OBJECTIVE = 0.5
 #: Seeds 5, 13, 31 and 50, drawn afterwards: seven more 3D wins, all such spins and all wrong.
 #: Turned starts about other axes keep the sigma^2 check: on ``synthetic.surface_pair`` turned 60
 #: degrees (no near-symmetry) one wins on 7 of 8 pairs and its registration is the more precise
-#: on 5 (median error 0.15-0.22 rad against 0.19-0.28 from the given orientation).
+#: on 6 (median error 0.15-0.22 rad against 0.19-0.28 from the given orientation).
 TURNED_MARGIN = 0.05
 
 

@@ -375,6 +375,25 @@ def test_accelerated_em_reaches_the_plain_ems_fit_in_fewer_iterations(element):
     assert fast.iterations < 0.5 * plain.iterations, (fast.iterations, plain.iterations)
 
 
+def test_registration_reports_whether_its_em_converged():
+    """``converged`` is true only when sigma^2 settled before the iteration limit (with or
+    without the extrapolated tail), and ``mm.match`` reports the kept fit's."""
+    c = _case("sunnybrook-hf-s3-paper")
+    S, T = (frame_of(s.points).apply(s.points) for s in (c.source, c.target))
+    model = mm.match(c.source, c.target, refine="none")
+    m = model.target_index >= 0
+    start = fit_similarity(S[m], T[model.target_index[m]])
+    Phi, lam = refine.vertex_basis(gaussian_modes(S, 0.4, MAT), refine.DEFORMATION_MODES, S)
+    sigma2 = refine.spread_variance(start.apply(S), T)
+    for accelerate in (0.0, refine.ACCELERATION_ONSET):
+        short = refine.register(S, T, Phi, lam, start, sigma2, neighbours=None, iterations=3,
+                                accelerate=accelerate)
+        full = refine.register(S, T, Phi, lam, start, sigma2, neighbours=None, accelerate=accelerate)
+        assert short.iterations == 3 and not short.converged
+        assert full.iterations < refine.MAX_ITERATIONS and full.converged
+    assert mm.match(c.source, c.target).info["refine"]["converged"] is True
+
+
 # ----------------------------------------------------------------------------- orientation rule
 
 def test_near_symmetric_axes_are_found_from_the_principal_variances():

@@ -138,6 +138,9 @@ class Registration:
         CPD's c = (2 pi sigma^2)^(d/2) w_o / (1 - w_o) n1 / n2 at the final sigma^2.
     iterations : int
         EM iterations run.
+    converged : bool
+        Whether the EM stopped because sigma^2 settled (a relative change below its tolerance),
+        not at its iteration limit or on a posterior that lost its mass.
     """
 
     positions: np.ndarray
@@ -146,6 +149,7 @@ class Registration:
     sigma2: float
     outlier_constant: float
     iterations: int
+    converged: bool = True
 
     def confidence(self, matched: np.ndarray) -> np.ndarray:
         """Posterior that a target point at ``matched`` (n1, dim), the point matched to each source
@@ -443,6 +447,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         return _State(sim, w, U, Y, max(residual / (n_p * dim), SIGMA2_FLOOR))
 
     iteration = 0
+    converged = False
     limit = EXTRAPOLATION_LIMIT
     history = [state]                     # consecutive plain iterations since the last extrapolation
     while iteration < iterations:
@@ -453,6 +458,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         previous, state = state, new
         change = abs(state.sigma2 - previous.sigma2)
         if change <= tolerance * previous.sigma2:
+            converged = True
             break
         history = history[-2:] + [state]
         if len(history) < 3 or change > accelerate * previous.sigma2 or iteration == iterations:
@@ -479,7 +485,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
     sim, w, _, Y, sigma2 = state
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     return Registration(positions=Y, similarity=sim, weights=w, sigma2=sigma2,
-                        outlier_constant=c, iterations=iteration)
+                        outlier_constant=c, iterations=iteration, converged=converged)
 
 
 class _State(NamedTuple):

@@ -71,7 +71,9 @@ class VertexMatch:
     confidence : (n1,) array
         Posterior probability of each match against the outlier component, 0-1.
     info : dict
-        EM iterations, final sigma (target unit), number of deformation modes.
+        EM iterations, whether the kept fit's last EM run converged (``converged``: sigma^2
+        settled before the iteration limit), final sigma (target unit), number of deformation
+        modes.
     """
 
     target_index: np.ndarray
@@ -124,7 +126,7 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
                               inputs.between, samples=samples) for start in inputs.starts]
     reg, chosen = kept_start(regs, inputs.chosen)
     target_index, positions, confidence = matched(source, target, inputs, reg)
-    info = dict(method="modal-cpd", iterations=reg.iterations,
+    info = dict(method="modal-cpd", iterations=reg.iterations, converged=bool(reg.converged),
                 start=chosen,
                 sigma=float(np.sqrt(reg.sigma2)) * inputs.frame2.scale,
                 deformation_modes=int(inputs.lam.size))

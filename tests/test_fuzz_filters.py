@@ -59,3 +59,22 @@ def test_any_target_is_a_result_or_one_message_and_empty_outputs(cls, target):
         assert sizes == [0] * len(sizes)
     else:
         assert sizes[0] == SOURCE.GetNumberOfPoints()
+
+
+
+@pytest.mark.parametrize("z", [(1e308, -1e308), (np.inf, np.inf), (0.0, 0.0)])
+def test_a_spread_beyond_the_largest_float_is_one_error_without_a_numpy_warning(z):
+    """A polydata whose coordinates spread beyond the largest float (x, and z too, from -1e308 to
+    1e308) or are infinite: the adapter's one ModalMorphError, and no overflow or invalid-value
+    warning from numpy before it (a ParaView session would print those).  The dimension is
+    inferred from the spread before the coordinates are checked."""
+    import warnings
+    from modalmorph.errors import ModalMorphError
+    from modalmorph.io.vtkio import shape_from_polydata
+    n = PAIR.target.n
+    pts = np.column_stack([PAIR.target.points, np.resize(np.array(z, dtype=float), n)])
+    pts[0, 0], pts[1, 0] = -1e308, 1e308
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(ModalMorphError):
+            shape_from_polydata(polydata_from_shape(Shape(pts)))

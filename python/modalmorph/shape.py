@@ -307,8 +307,11 @@ def infer_dim(points: np.ndarray, dim: int | None = None) -> int:
         return dim
     if pts.ndim == 2 and pts.shape[1] == 3 and pts.shape[0] > 0:
         z = pts[:, 2]
-        span = float(np.ptp(pts[:, :2], axis=0).max()) if pts.shape[0] > 1 else 0.0
-        if np.all(np.isfinite(z)) and float(np.ptp(z)) <= 1e-12 * max(span, 1.0):
-            return 2
+        # A range beyond the largest float is inf (not flat) and one of infinite coordinates NaN
+        # (not flat either): quietly, since the points' own check names those coordinates.
+        with np.errstate(over="ignore", invalid="ignore"):
+            span = float(np.ptp(pts[:, :2], axis=0).max()) if pts.shape[0] > 1 else 0.0
+            if np.all(np.isfinite(z)) and float(np.ptp(z)) <= 1e-12 * max(span, 1.0):
+                return 2
         return 3
     return int(pts.shape[1]) if pts.ndim == 2 else 3

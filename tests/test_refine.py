@@ -408,8 +408,10 @@ def test_near_symmetric_axes_are_found_from_the_principal_variances():
 
 
 def test_spin_starts_are_the_turns_about_an_axis_of_near_symmetry():
-    """Of the starts of start_rotations, those about the near-symmetry axis (the first principal
-    pair about x, ascending variances: x is the last axis) and the two extra ones are spins."""
+    """The spheroid is near-symmetric about x, its largest-variance (last) principal axis: of the
+    starts of start_rotations, the two turns of 25 degrees about x (starts 5 and 6) and the two of
+    50 degrees about it (7 and 8) are spins, and each start is a spin exactly when it turns about
+    x; a contour's turns are spins exactly when it is near-circular."""
     rng = np.random.default_rng(3)
     u = rng.normal(size=(2000, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)

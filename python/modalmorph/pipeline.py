@@ -218,10 +218,11 @@ def _build(S: Shape, T: Shape, opts: Options, progress: Progress, timings: dict,
     dim = X2.shape[1]
     rigid = dim * (dim + 1) // 2
     match_count = opts.match_modes or wanted_match_modes(dim, opts.element)
-    lowest = (rigid + max(match_count, DEFORMATION_MODES)
-              if opts.element == "sclaroff" and plan.nodes is not None else None)
     if matching_only:
         lowest = rigid + match_count
+    else:
+        lowest = (rigid + max(match_count, DEFORMATION_MODES)
+                  if opts.element == "sclaroff" and plan.nodes is not None else None)
     problem1 = None if lowest is None else _sclaroff_problem(X1, opts, sigma)
     modes1, truss1 = _modes(S, X1, opts, sigma, plan, count=lowest, problem=problem1)
     _tick(progress, 0.35, "target modes")
@@ -276,11 +277,10 @@ def _modal_matching(models: _Models, count: int, opts: Options) -> tuple[ModalMa
     return mm, float(np.mean(finite)) if finite.size else None
 
 
-def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, Optional[np.ndarray]]:
+def _gaussian_start(models: _Models, opts: Options) -> RegistrationStart:
     """The registration's start for a pair of bar contours whose own modal matches are
     uninformative: the modal matching of Sclaroff's element on the same shapes (its models built
-    with the same options), as (vertex matches, objective, the given orientation's matches or
-    None), the form of :func:`modalmorph.correspond.vertices.refined_vertices`'s arguments.
+    with the same options); contours only, so the 3D spin rule never applies to it.
 
     On contours the truss's modal objective is 0.58-1.13 (uninformative), so its registration
     started from the given orientation, which a turn of 20-30 degrees defeats: 7 of the 31 drawn
@@ -300,8 +300,9 @@ def _gaussian_start(models: _Models, opts: Options) -> tuple[np.ndarray, float, 
     count = default_match_modes(gaussian.modes1, gaussian.modes2, gaussian.X1.shape[1], "sclaroff")
     mm, objective = _modal_matching(gaussian, count, options)
     given = None if mm.given_index is None else _vertex_index(gaussian, mm.given_index)
-    return (_vertex_index(gaussian, mm.target_index), float("inf") if objective is None else objective,
-            given)
+    return RegistrationStart(_vertex_index(gaussian, mm.target_index),
+                             float("inf") if objective is None else objective, given, spin=False,
+                             gaussian=True)
 
 
 def _vertex_index(models: _Models, node_index: np.ndarray) -> np.ndarray:
@@ -356,15 +357,15 @@ def registration_start(models: _Models, match: Match, modal: ModalMatch, opts: O
     if (opts.element == "axial" and opts.refine != "none" and models.X1.shape[1] == 2
             and objective is not None and objective > INFORMATIVE_OBJECTIVE):
         try:
-            # A contour: the 3D spin rule does not apply.
-            return RegistrationStart(*_gaussian_start(models, opts), spin=False, gaussian=True)
+            return _gaussian_start(models, opts)
         except ModalMorphError:
             # A Gaussian model the bars' shapes cannot carry (e.g. too few modal matches): the
             # bars' registration then starts from the given orientation, as it would without it.
             pass
     given = None if modal.given_index is None else _vertex_index(models, modal.given_index)
+    # The candidate matcher of large shapes reports no orientation (and no given matches).
     return RegistrationStart(match.target_index, objective, given,
-                             bool(match.info.get("orientation", {}).get("spin", False)))
+                             bool(modal.info.get("orientation", {}).get("spin", False)))
 
 
 def _vertex_matches(models: _Models, match: Match, opts: Options, start: RegistrationStart) -> Match:

@@ -250,17 +250,7 @@ def start_rotations(X: np.ndarray) -> list[np.ndarray]:
     +-START_ANGLE about the normal (2D) or about each principal axis of the source X (3D), so
     the basins of the starts overlap, and of +-2 START_ANGLE about every axis of near-symmetry
     (:func:`near_symmetric_axes`)."""
-    dim = X.shape[1]
-    a = START_ANGLE
-    values, vectors = _principal(X)
-    symmetric = _near_symmetric(values, vectors)
-    if dim == 2:
-        angles = [a, -a] + ([2 * a, -2 * a] if symmetric else [])
-        normal = np.array([0.0, 0.0, 1.0])
-        return [np.eye(2)] + [R[:2, :2] for R in _turns([normal] * len(angles), angles)]
-    axes = [axis for axis in vectors.T for _ in (a, -a)] + [axis for axis in symmetric for _ in (a, -a)]
-    angles = [a, -a] * 3 + [2 * a, -2 * a] * len(symmetric)
-    return [np.eye(3)] + _turns(axes, angles)
+    return _starts(X)[0]
 
 
 def spin_starts(X: np.ndarray) -> np.ndarray:
@@ -268,11 +258,25 @@ def spin_starts(X: np.ndarray) -> np.ndarray:
     about an axis of near-symmetry of the source X (:func:`near_symmetric_axes`), i.e. spins it
     where the modal affinity barely sees a spin; False for the identity.  In 2D every turn is
     about the normal, so the turned starts are spins exactly when the contour is near-circular."""
-    values = _principal(X)[0]
+    return _starts(X)[1]
+
+
+def _starts(X: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """:func:`start_rotations` and :func:`spin_starts` of X, from one principal analysis."""
+    a = START_ANGLE
+    values, vectors = _principal(X)
     if X.shape[1] == 2:
-        return np.array([False] + [_symmetric(values)] * (4 if _symmetric(values) else 2))
+        spin = _symmetric(values)
+        angles = [a, -a] + ([2 * a, -2 * a] if spin else [])
+        normal = np.array([0.0, 0.0, 1.0])
+        turns = [R[:2, :2] for R in _turns([normal] * len(angles), angles)]
+        return [np.eye(2)] + turns, np.array([False] + [spin] * len(angles))
     about = [_symmetric(np.delete(values, k)) for k in range(3)]
-    return np.array([False] + [b for b in about for _ in (0, 1)] + [True] * (2 * sum(about)))
+    symmetric = [vectors[:, k] for k in range(3) if about[k]]
+    axes = [axis for axis in vectors.T for _ in (a, -a)] + [axis for axis in symmetric for _ in (a, -a)]
+    angles = [a, -a] * 3 + [2 * a, -2 * a] * len(symmetric)
+    spins = [False] + [b for b in about for _ in (a, -a)] + [True] * (2 * len(symmetric))
+    return [np.eye(3)] + _turns(axes, angles), np.array(spins)
 
 
 def alternate(X1, X2, F1, F2, runs, rotation, rule, max_affinity, iterations, resume=None,
@@ -345,7 +349,7 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
     start won, both objectives, ``spin``: whether the winning start turns about an axis of
     near-symmetry (:func:`spin_starts`), and ``given_pairs``: the rows and columns of the run from
     the given orientation)."""
-    starts = start_rotations(X1)
+    starts, spins = _starts(X1)
     tree = cKDTree(X1)
     given = alternate(X1, X2, F1, F2, runs, starts[0], rule, max_affinity, MAX_ITERATIONS, tree=tree)
     given_score = _objective(given[0])
@@ -364,7 +368,7 @@ def best_alternation(X1, X2, F1, F2, runs, rule, max_affinity):
         best_score = _objective(best[0])
     if not best_score < (1.0 - ORIENTATION_MARGIN) * given_score:
         best, best_start = given, 0
-    orientation = dict(start=best_start, starts=len(starts), spin=bool(spin_starts(X1)[best_start]),
+    orientation = dict(start=best_start, starts=len(starts), spin=bool(spins[best_start]),
                        given_objective=given_score,
                        best_turned_objective=best_score if len(starts) > 1 else None,
                        turned_deg=rotation_angle(best[3]), given_pairs=given[1:3])

@@ -177,17 +177,20 @@ def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Mod
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
-    chosen = "modal matches" if informative else "given orientation (modal matches uninformative)"
-    starts = [_matched_similarity(V1, V2, node_index) if informative else
-              Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
-    if (informative and given_index is not None and V1.shape[1] == 3
-            and np.count_nonzero(given_index >= 0) > V1.shape[1]):
-        if spin:
-            starts = [_matched_similarity(V1, V2, given_index)]
-            chosen = ("modal matches from the given orientation (the turned start spun the source "
-                      "about an axis of near-symmetry)")
-        else:
-            starts.append(_matched_similarity(V1, V2, given_index))
+    # A surface's turned modal start is put beside (or, a spin, replaced by) the given orientation's.
+    beside = (informative and given_index is not None and V1.shape[1] == 3
+              and np.count_nonzero(given_index >= 0) > V1.shape[1])
+    if not informative:
+        starts = [Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
+        chosen = "given orientation (modal matches uninformative)"
+    elif beside and spin:
+        starts = [_matched_similarity(V1, V2, given_index)]
+        chosen = ("modal matches from the given orientation (the turned start spun the source "
+                  "about an axis of near-symmetry)")
+    else:
+        starts = [_matched_similarity(V1, V2, node_index)]
+        starts += [_matched_similarity(V1, V2, given_index)] if beside else []
+        chosen = "modal matches"
     n1, n2 = vertex_normals(source), vertex_normals(target)
     normals = None if n1 is None or n2 is None else (n1, n2)
     between = None if normals is None or V2.shape[1] != 2 else segment_points(V2, target.edges())

@@ -448,15 +448,18 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
 
 
 @pytest.mark.parametrize("dim, ratio, kept, spin", [(3, 0.90, "turned", False), (3, 0.97, "given", False),
-                                                   (2, 1.5, "turned", False), (3, 0.5, "given", True),
-                                                   (2, 1.5, "turned", True)])
-def test_a_turned_start_keeps_its_registration_in_3d_only_if_that_fits_clearly_better(
+                                                   (2, 1.03, "turned", False), (2, 1.08, "given", False),
+                                                   (3, 0.5, "given", True), (2, 1.08, "given", True),
+                                                   (2, 0.5, "turned", True)])
+def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
         monkeypatch, dim, ratio, kept, spin):
-    """With the given orientation's matches beside a turned start's, a 3D refinement registers
-    from both and keeps the turned start's only when its sigma^2 is below (1 - TURNED_MARGIN) of
-    the other's (here ``ratio`` of it); a contour keeps the turned start's without the second run.
-    A 3D turned start that spun the source about an axis of near-symmetry (``spin``) is not
-    registered at all, however well it would fit: the given orientation's matches are the start."""
+    """With the given orientation's matches beside a turned start's, the refinement registers from
+    both (the turned start's sigma^2 ``ratio`` times the other's).  A surface keeps the turned
+    start's only when its sigma^2 is below (1 - TURNED_MARGIN) of the other's; a contour keeps it
+    unless the given orientation's is below (1 - TURNED_MARGIN) of its own.  A 3D turned start that
+    spun the source about an axis of near-symmetry (``spin``) is not registered at all, however well
+    it would fit: the given orientation's matches are the start; a contour's spin is registered
+    and judged like any turn."""
     from modalmorph.correspond import vertices
     from modalmorph.options import make_options
     from modalmorph.pipeline import _build
@@ -482,14 +485,13 @@ def test_a_turned_start_keeps_its_registration_in_3d_only_if_that_fits_clearly_b
         np.testing.assert_allclose(starts[0].rotation, fit_similarity(V1, V2[given_index]).rotation)
         assert "spun the source about an axis of near-symmetry" in vm.info["start"]
         return
-    want = fit_similarity(V1, V2[turned_index])
-    np.testing.assert_allclose(starts[0].rotation, want.rotation)
-    assert len(starts) == (2 if dim == 3 else 1)
-    if dim == 3:
-        np.testing.assert_allclose(starts[1].rotation, fit_similarity(V1, V2[given_index]).rotation)
-        assert vm.info["iterations"] == 30
+    np.testing.assert_allclose(starts[0].rotation, fit_similarity(V1, V2[turned_index]).rotation)
+    np.testing.assert_allclose(starts[1].rotation, fit_similarity(V1, V2[given_index]).rotation)
+    assert len(starts) == 2 and vm.info["iterations"] == 30
     assert vm.info["start"].startswith("modal matches from the given") == (kept == "given")
-    assert abs(ratio - 1.0 + vertices.TURNED_MARGIN) > 0.01          # the cases straddle the margin
+    # The cases straddle the margin: 1 - m in 3D, 1 / (1 - m) on a contour.
+    m = vertices.TURNED_MARGIN
+    assert abs(ratio - ((1.0 - m) if dim == 3 else 1.0 / (1.0 - m))) > 0.01
 
 
 def test_contour_turned_far_is_recovered_by_a_turned_start():
@@ -671,6 +673,35 @@ def test_a_spun_epicardium_registers_from_the_given_orientation():
     assert m.info["orientation"]["start"] != 0 and m.info["orientation"]["spin"]
     assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
     assert case.score(np.asarray(m.positions))["precision"] >= 0.9
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_a_contour_whose_given_orientation_fits_clearly_better_registers_from_it(element):
+    """Drawn case 00 of ``bench/bench_sweep.py --seed 303`` (Sunnybrook SC-N-02 slice 4 ED,
+    135 -> 123 points, turned 13 degrees; CC0 data shipped with the package): a start turned 24
+    degrees wins the modal objective, and its registration is wrong (precision 0.00 with
+    Sclaroff's element, 0.16 with bars); the given orientation's fits 21-27 % better in sigma^2
+    and is right (1.00; rigid CPD 1.00), so the contour keeps it."""
+    pytest.importorskip("vtkmodules")
+    from bench_sweep import draw_case
+    case = draw_case(0, 303)
+    m = mm.match(case.source, case.target, element=element)
+    assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
+def test_a_contour_tie_keeps_the_turned_start():
+    """Drawn case 02 of ``bench/bench_sweep.py --seed 303`` with bars (Sunnybrook SC-N-02 slice 3
+    ED, 95 -> 105 points): the turned start's registration is right (precision 1.00) at a sigma^2
+    0.8 % above the given orientation's, which is wrong (0.00): on a contour a tie keeps the
+    turned start (:data:`modalmorph.correspond.vertices.TURNED_MARGIN`)."""
+    pytest.importorskip("vtkmodules")
+    from bench_sweep import draw_case
+    case = draw_case(2, 303)
+    m = mm.match(case.source, case.target, element="axial")
+    assert m.info["refine"]["start"].startswith("modal matches")
+    assert not m.info["refine"]["start"].startswith("modal matches from the given")
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
 
 
 # ----------------------------------------------------------------------------- every vertex, invariances

@@ -30,17 +30,19 @@ from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 #: level) the given orientation, the stronger evidence for a pair from one scanner, is the start
 #: (those slices: at most 22 degrees, most under 7).
 INFORMATIVE_OBJECTIVE = 0.5
-#: In 3D the registration from a turned start of the modal matching
-#: (:func:`modalmorph.correspond.matching.best_alternation`) is kept only when its final sigma^2 is
-#: lower by more than this fraction than that of the registration from the given orientation's
-#: matches, run beside it.  The modal affinity cannot see a spin about a near-symmetry axis: on
+#: When a turned start wins the modal matching
+#: (:func:`modalmorph.correspond.matching.best_alternation`), the registration also runs from the
+#: given orientation's matches, and sigma^2 has the last word with this margin: in 3D the turned
+#: start's registration is kept only when its final sigma^2 is lower by more than this fraction
+#: than the given orientation's; on a contour the given orientation's replaces it only when it is
+#: the one lower by more than this fraction.
+#:
+#: 3D.  The modal affinity cannot see a spin about a near-symmetry axis: on
 #: the CAP epicardium, starts spun 22-46 degrees won the modal objective by 15-16 % and were wrong
 #: (found on 80 drawn cases of an earlier version of bench/bench_sweep.py: precision 0.04-0.16
 #: on 5 of the 9 3D turned wins, 1.00 from the given orientation), while their registrations
 #: fitted worse (sigma^2 26-59 % higher) or tied (within 0.03 %).  5 % is many times the ties and
-#: well below the misfits.  Contours keep the modal objective's verdict: there a turned start won
-#: 15 times, and wherever the two orientations' results differed (11 times) the turned one was
-#: right, its sigma^2 as close as 0.1 % to the other's.  On the sweep as shipped (``--seed 2026``
+#: well below the misfits.  On the sweep as shipped (``--seed 2026``
 #: and ``--seed 7``, drawn afterwards) the check lifts two CAP epicardium pairs of seed 7 from
 #: 0.23 and 0.15 to 1.00 and changes no other 3D case.  A start that spins the source about an
 #: axis of near-symmetry is not put to sigma^2 at all: the given orientation's matches are the
@@ -52,6 +54,18 @@ INFORMATIVE_OBJECTIVE = 0.5
 #: Turned starts about other axes keep the sigma^2 check: on ``synthetic.surface_pair`` turned 60
 #: degrees (no near-symmetry) one wins on 7 of 8 pairs and its registration is the more precise
 #: on 6 (median error 0.15-0.22 rad against 0.19-0.28 from the given orientation).
+#:
+#: Contours.  There the turned start is usually right, so the default is reversed.  On the drawn
+#: contours of seeds 2026, 5, 7, 11, 13, 23, 31, 41, 50, 101, 202 and 303 (bench/bench_sweep.py) a
+#: turned start won 86 times with Sclaroff's element and 86 with bars; where the two
+#: registrations' precision differed (34 and 45 times) the turned one was the more precise on 30
+#: and 42, its sigma^2 up to 0.2 % and 0.8 % *above* the other's (seed 303 case 02 with bars: 1.00
+#: against 0.00), so a tie keeps it.  The given orientation fitted clearly better on one pair, and
+#: was right: seed 303 case 00 (a near-circular slice turned 13 degrees, the winning start turned
+#: 24 degrees), sigma^2 21-27 % lower, precision 1.00 against 0.00 (Sclaroff) and 0.16 (bars).  At
+#: 5 % it is the only pair whose precision changes (seed 13 case 36 switches too, 1.00 either
+#: way); 2.5 % would also take seed 41 case 13 with bars (sigma^2 2.5 % lower, 0.94 against
+#: 0.48), within 3 times the largest wrong tie.
 TURNED_MARGIN = 0.05
 
 
@@ -111,9 +125,10 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
         modal matches; None: from the matches.
     given_index : (n1,) int array or None
         When ``node_index`` comes from a turned start of the modal matching: the matches of the
-        run from the shapes' own orientation (same form).  In 3D the registration then also runs
-        from those, and the turned start's is kept only if it fits clearly better
-        (:data:`TURNED_MARGIN`).
+        run from the shapes' own orientation (same form).  The registration then also runs from
+        those, and sigma^2 decides between the two with :data:`TURNED_MARGIN` (in 3D the turned
+        start's is kept only if it fits clearly better; on a contour it is kept unless the given
+        orientation's fits clearly better).
     spin : bool
         Whether that turned start turned the source about an axis of near-symmetry
         (:func:`modalmorph.correspond.matching.spin_starts`).  In 3D the registration then runs
@@ -147,8 +162,8 @@ class RegistrationInputs:
         The displacement basis at every source vertex and its relative eigenvalues
         (:func:`modalmorph.correspond.refine.vertex_basis`).
     starts : list of Similarity
-        The registration's start; in 3D after a turned modal start, the given orientation's
-        matches' similarity second (:data:`TURNED_MARGIN`), or alone when the turned start was a
+        The registration's start; after a turned modal start, the given orientation's matches'
+        similarity second (:data:`TURNED_MARGIN`), or in 3D alone when the turned start was a
         spin about an axis of near-symmetry.
     chosen : str
         What the first start is (the registration info's ``start``).
@@ -177,13 +192,13 @@ def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Mod
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
-    # A surface's turned modal start is put beside (or, a spin, replaced by) the given orientation's.
-    beside = (informative and given_index is not None and V1.shape[1] == 3
+    # A turned modal start is put beside (or, a surface's spin, replaced by) the given orientation's.
+    beside = (informative and given_index is not None
               and np.count_nonzero(given_index >= 0) > V1.shape[1])
     if not informative:
         starts = [Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]
         chosen = "given orientation (modal matches uninformative)"
-    elif beside and spin:
+    elif beside and spin and V1.shape[1] == 3:
         starts = [_matched_similarity(V1, V2, given_index)]
         chosen = ("modal matches from the given orientation (the turned start spun the source "
                   "about an axis of near-symmetry)")
@@ -198,14 +213,21 @@ def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Mod
 
 
 def kept_start(regs: list, chosen: str) -> tuple:
-    """The registration kept among those of :attr:`RegistrationInputs.starts` (``regs``): the
-    first, unless a second (the given orientation's) fits as well or better by
-    :data:`TURNED_MARGIN`; with every run's iterations, and its ``start`` label."""
+    """The registration kept among those of :attr:`RegistrationInputs.starts` (``regs``), with
+    every run's iterations and its ``start`` label: the first (the turned start's), unless there
+    is a second (the given orientation's) and, in 3D (read from the registrations' rotations),
+    the first does not fit better by :data:`TURNED_MARGIN`, or on a contour the second fits
+    better by that margin."""
     reg = regs[0]
     if len(regs) > 1:
-        if not reg.sigma2 < (1.0 - TURNED_MARGIN) * regs[1].sigma2:
-            reg, chosen = regs[1], "modal matches from the given orientation (the turned start's " \
-                "registration fitted no better)"
+        turned, given = regs[0].sigma2, regs[1].sigma2
+        if regs[0].similarity.rotation.shape[0] == 3:
+            if not turned < (1.0 - TURNED_MARGIN) * given:
+                reg, chosen = regs[1], "modal matches from the given orientation (the turned " \
+                    "start's registration fitted no better)"
+        elif given < (1.0 - TURNED_MARGIN) * turned:
+            reg, chosen = regs[1], "modal matches from the given orientation (its registration " \
+                "fitted clearly better than the turned start's)"
         reg = replace(reg, iterations=sum(r.iterations for r in regs))
     return reg, chosen
 

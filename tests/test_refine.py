@@ -448,18 +448,19 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
 
 
 @pytest.mark.parametrize("dim, ratio, kept, spin", [(3, 0.90, "turned", False), (3, 0.97, "given", False),
-                                                   (2, 1.03, "turned", False), (2, 1.08, "given", False),
-                                                   (3, 0.5, "given", True), (2, 1.08, "given", True),
+                                                   (2, 1.03, "turned", True), (2, 1.08, "given", True),
+                                                   (3, 0.5, "given", True), (2, 1.5, "turned", False),
                                                    (2, 0.5, "turned", True)])
 def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
         monkeypatch, dim, ratio, kept, spin):
     """With the given orientation's matches beside a turned start's, the refinement registers from
     both (the turned start's sigma^2 ``ratio`` times the other's).  A surface keeps the turned
-    start's only when its sigma^2 is below (1 - TURNED_MARGIN) of the other's; a contour keeps it
-    unless the given orientation's is below (1 - TURNED_MARGIN) of its own.  A 3D turned start that
-    spun the source about an axis of near-symmetry (``spin``) is not registered at all, however well
-    it would fit: the given orientation's matches are the start; a contour's spin is registered
-    and judged like any turn."""
+    start's only when its sigma^2 is below (1 - TURNED_MARGIN) of the other's.  A 3D turned start
+    that spun the source about an axis of near-symmetry (``spin``) is not registered at all, however
+    well it would fit: the given orientation's matches are the start.  A contour registers from
+    both only after a spin (a near-circular contour) and keeps the turned start's unless the given
+    orientation's sigma^2 is below (1 - TURNED_MARGIN) of its own; after any other turn it keeps
+    the turned start's without the second run, however much better that would fit."""
     from modalmorph.correspond import vertices
     from modalmorph.options import make_options
     from modalmorph.pipeline import _build
@@ -486,6 +487,9 @@ def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
         assert "spun the source about an axis of near-symmetry" in vm.info["start"]
         return
     np.testing.assert_allclose(starts[0].rotation, fit_similarity(V1, V2[turned_index]).rotation)
+    if dim == 2 and not spin:
+        assert len(starts) == 1 and vm.info["iterations"] == 10 and vm.info["start"] == "modal matches"
+        return
     np.testing.assert_allclose(starts[1].rotation, fit_similarity(V1, V2[given_index]).rotation)
     assert len(starts) == 2 and vm.info["iterations"] == 30
     assert vm.info["start"].startswith("modal matches from the given") == (kept == "given")
@@ -679,9 +683,9 @@ def test_a_spun_epicardium_registers_from_the_given_orientation():
 def test_a_contour_whose_given_orientation_fits_clearly_better_registers_from_it(element):
     """Drawn case 00 of ``bench/bench_sweep.py --seed 303`` (Sunnybrook SC-N-02 slice 4 ED,
     135 -> 123 points, turned 13 degrees; CC0 data shipped with the package): a start turned 24
-    degrees wins the modal objective, and its registration is wrong (precision 0.00 with
-    Sclaroff's element, 0.16 with bars); the given orientation's fits 21-27 % better in sigma^2
-    and is right (1.00; rigid CPD 1.00), so the contour keeps it."""
+    degrees wins the modal objective (a spin: the contour is near-circular), and its registration
+    is wrong (precision 0.00 with Sclaroff's element, 0.16 with bars); the given orientation's
+    fits 21-27 % better in sigma^2 and is right (1.00; rigid CPD 1.00), so the contour keeps it."""
     pytest.importorskip("vtkmodules")
     from bench_sweep import draw_case
     case = draw_case(0, 303)

@@ -448,8 +448,8 @@ def test_given_orientation_wins_unless_a_turned_start_is_clearly_better(monkeypa
 
 
 @pytest.mark.parametrize("dim, ratio, kept, spin", [(3, 0.90, "turned", False), (3, 0.97, "given", False),
-                                                   (2, 1.03, "turned", True), (2, 1.08, "given", True),
-                                                   (3, 0.5, "given", True), (2, 1.5, "turned", False),
+                                                   (2, 1.03, "turned", False), (2, 1.08, "given", False),
+                                                   (3, 0.5, "given", True), (2, 1.08, "given", True),
                                                    (2, 0.5, "turned", True)])
 def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
         monkeypatch, dim, ratio, kept, spin):
@@ -457,10 +457,9 @@ def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
     both (the turned start's sigma^2 ``ratio`` times the other's).  A surface keeps the turned
     start's only when its sigma^2 is below (1 - TURNED_MARGIN) of the other's.  A 3D turned start
     that spun the source about an axis of near-symmetry (``spin``) is not registered at all, however
-    well it would fit: the given orientation's matches are the start.  A contour registers from
-    both only after a spin (a near-circular contour) and keeps the turned start's unless the given
-    orientation's sigma^2 is below (1 - TURNED_MARGIN) of its own; after any other turn it keeps
-    the turned start's without the second run, however much better that would fit."""
+    well it would fit: the given orientation's matches are the start.  A contour (spun or not)
+    keeps the turned start's unless the given orientation's sigma^2 is below (1 - TURNED_MARGIN)
+    of its own."""
     from modalmorph.correspond import vertices
     from modalmorph.options import make_options
     from modalmorph.pipeline import _build
@@ -487,9 +486,6 @@ def test_sigma2_decides_between_a_turned_start_and_the_given_orientation(
         assert "spun the source about an axis of near-symmetry" in vm.info["start"]
         return
     np.testing.assert_allclose(starts[0].rotation, fit_similarity(V1, V2[turned_index]).rotation)
-    if dim == 2 and not spin:
-        assert len(starts) == 1 and vm.info["iterations"] == 10 and vm.info["start"] == "modal matches"
-        return
     np.testing.assert_allclose(starts[1].rotation, fit_similarity(V1, V2[given_index]).rotation)
     assert len(starts) == 2 and vm.info["iterations"] == 30
     assert vm.info["start"].startswith("modal matches from the given") == (kept == "given")

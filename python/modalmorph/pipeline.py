@@ -281,8 +281,7 @@ def _gaussian_start(models: _Models, opts: Options) -> RegistrationStart:
     """The registration's start for a pair of bar contours whose own modal matches are
     uninformative: the modal matching of Sclaroff's element on the same shapes (its models built
     with the same options), its matches from the given orientation when a turned start won, and
-    whether that start was a spin (a near-circular contour; see
-    :data:`modalmorph.correspond.vertices.TURNED_MARGIN`).
+    whether that start was a spin (a near-circular contour; reported, as for any matching).
 
     On contours the truss's modal objective is 0.58-1.13 (uninformative), so its registration
     started from the given orientation, which a turn of 20-30 degrees defeats: 7 of the 31 drawn

@@ -31,10 +31,8 @@ from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 #: (those slices: at most 22 degrees, most under 7).
 INFORMATIVE_OBJECTIVE = 0.5
 #: When a turned start wins the modal matching
-#: (:func:`modalmorph.correspond.matching.best_alternation`) of a surface, or of a near-circular
-#: contour (the turned start a spin, :func:`modalmorph.correspond.matching.spin_starts`), the
-#: registration also runs from the given orientation's matches, and sigma^2 has the last word with
-#: this margin: in 3D the turned start's registration is kept only when its final sigma^2 is lower
+#: (:func:`modalmorph.correspond.matching.best_alternation`), the registration also runs from the
+#: given orientation's matches, and sigma^2 has the last word with this margin: in 3D the turned start's registration is kept only when its final sigma^2 is lower
 #: by more than this fraction than the given orientation's; on a contour the given orientation's
 #: replaces it only when it is the one lower by more than this fraction.
 #:
@@ -66,11 +64,12 @@ INFORMATIVE_OBJECTIVE = 0.5
 #: 24 degrees), sigma^2 21-27 % lower, precision 1.00 against 0.00 (Sclaroff) and 0.16 (bars).  At
 #: 5 % it is the only pair whose precision changes (seed 13 case 36 switches too, 1.00 either
 #: way); 2.5 % would also take seed 41 case 13 with bars (sigma^2 2.5 % lower, 0.94 against
-#: 0.48), within 3 times the largest wrong tie.  Only a spin is put to sigma^2: the outline of an
-#: elongated contour shows its turn to the modal affinity, and of Sclaroff's 86 wins the 32 that
-#: were not spins had the given orientation's sigma^2 at most 1.0 % lower (seed 50 case 03, 1.00
-#: either way), so the second registration would only cost time there (the 200 -> 170 synthetic
-#: contour, turned 30 degrees: 0.19 -> 0.29 s a morph with Sclaroff's element).
+#: 0.48), within 3 times the largest wrong tie.  Every contour turn is put to sigma^2, not only a
+#: near-circular contour's spin: of Sclaroff's 86 wins above the 32 that were not spins had the
+#: given orientation's sigma^2 at most 1.0 % lower, but on seeds 21-30 one was 5.7 % lower and
+#: right (seed 26 case 38, an elongated N slice 6 turned 14 degrees: 0.97 -> 1.00).  Cost: a
+#: second registration on every turned contour win (the 200 -> 170 synthetic contour, turned 30
+#: degrees: 0.17 -> 0.29 s a morph with Sclaroff's element).
 TURNED_MARGIN = 0.05
 
 
@@ -131,14 +130,14 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     given_index : (n1,) int array or None
         When ``node_index`` comes from a turned start of the modal matching: the matches of the
         run from the shapes' own orientation (same form).  The registration then also runs from
-        those (on a contour only after a spin, see ``spin``), and sigma^2 decides between the two
-        with :data:`TURNED_MARGIN` (in 3D the turned start's is kept only if it fits clearly
-        better; on a contour it is kept unless the given orientation's fits clearly better).
+        those, and sigma^2 decides between the two with :data:`TURNED_MARGIN` (in 3D the turned
+        start's is kept only if it fits clearly better; on a contour it is kept unless the given
+        orientation's fits clearly better).
     spin : bool
         Whether that turned start turned the source about an axis of near-symmetry
         (:func:`modalmorph.correspond.matching.spin_starts`).  In 3D the registration then runs
-        from ``given_index`` alone; on a contour (a near-circular one) from both, and otherwise
-        from ``node_index`` alone (see :data:`TURNED_MARGIN`).
+        from ``given_index`` alone; a contour's spin is registered like any of its turns (see
+        :data:`TURNED_MARGIN`).
     """
     inputs = registration_inputs(source, target, frame1, modes1, node_index, nodes, sigma,
                                  modal_objective, given_index, spin)
@@ -168,9 +167,9 @@ class RegistrationInputs:
         The displacement basis at every source vertex and its relative eigenvalues
         (:func:`modalmorph.correspond.refine.vertex_basis`).
     starts : list of Similarity
-        The registration's start; after a turned modal start of a surface or a spin of a contour,
-        the given orientation's matches' similarity second (:data:`TURNED_MARGIN`), or in 3D alone
-        when the turned start was a spin about an axis of near-symmetry.
+        The registration's start; after a turned modal start, the given orientation's matches'
+        similarity second (:data:`TURNED_MARGIN`), or in 3D alone when the turned start was a
+        spin about an axis of near-symmetry.
     chosen : str
         What the first start is (the registration info's ``start``).
     normals, between
@@ -198,9 +197,8 @@ def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Mod
     V1, V2 = frame1.apply(source.points), frame2.apply(target.points)
     Phi, lam = vertex_basis(modes1, DEFORMATION_MODES, V1, nodes, sigma)
     informative = modal_objective is None or modal_objective <= INFORMATIVE_OBJECTIVE
-    # A surface's turned modal start is put beside (or, a spin, replaced by) the given
-    # orientation's; a contour's only when it is a spin (see TURNED_MARGIN).
-    beside = (informative and given_index is not None and (V1.shape[1] == 3 or spin)
+    # A turned modal start is put beside (or, a surface's spin, replaced by) the given orientation's.
+    beside = (informative and given_index is not None
               and np.count_nonzero(given_index >= 0) > V1.shape[1])
     if not informative:
         starts = [Similarity(np.eye(V1.shape[1]), 1.0, np.zeros(V1.shape[1]))]

@@ -77,10 +77,13 @@ RULES = (("never (before)", None, None),
          ("sigma^2 lower by > 5 %", 0.05, np.inf),
          ("sigma^2 lower by > 10 %", 0.10, np.inf),
          ("sigma^2 lower by > 20 %", 0.20, np.inf),
-         ("energy < 0.0015 and sigma^2 lower at all", 0.0, refine.CONGRUENT_ENERGY),
-         ("**energy < 0.0015 and sigma^2 lower by > 0.5 %** (shipped)", refine.FREE_SPIN_MARGIN,
+         (f"energy < {refine.CONGRUENT_ENERGY:g} and sigma^2 lower at all", 0.0,
           refine.CONGRUENT_ENERGY),
-         ("energy < 0.0015 and sigma^2 lower by > 2 %", 0.02, refine.CONGRUENT_ENERGY),
+         (f"**energy < {refine.CONGRUENT_ENERGY:g} and sigma^2 lower by > 0.5 %** (shipped)",
+          refine.FREE_SPIN_MARGIN, refine.CONGRUENT_ENERGY),
+         ("energy < 0.0015 and sigma^2 lower by > 0.5 % (before)", refine.FREE_SPIN_MARGIN, 0.0015),
+         (f"energy < {refine.CONGRUENT_ENERGY:g} and sigma^2 lower by > 2 %", 0.02,
+          refine.CONGRUENT_ENERGY),
          ("always", -np.inf, np.inf))
 SHIPPED = RULES[7]
 NO_MARGIN = RULES[6]

@@ -618,7 +618,7 @@ def test_bar_surfaces_keep_the_given_orientation_start():
 
 
 @pytest.mark.parametrize("energy, ratio, kept", [(0.001, 0.99, "free"), (0.001, 0.999, "held"),
-                                                 (0.002, 0.5, "held")])
+                                                 (0.0016, 0.9, "free"), (0.002, 0.5, "held")])
 def test_third_contour_path_is_kept_only_when_congruent_and_clearly_better(energy, ratio, kept):
     """_kept returns the path without a rotation prior only when its elastic energy w^T Lambda w
     is below CONGRUENT_ENERGY and its sigma^2 below (1 - FREE_SPIN_MARGIN) of the other's."""
@@ -627,7 +627,7 @@ def test_third_contour_path_is_kept_only_when_congruent_and_clearly_better(energ
     make = lambda w, s2: refine.Registration(np.zeros((3, 2)), sim, np.asarray(w), s2, 0.1, 1)  # noqa: E731
     held = make([0.0, 0.0], 1e-3)
     free = make([np.sqrt(energy / 2), np.sqrt(energy / 8)], ratio * 1e-3)   # w^T Lambda w = energy
-    assert refine.CONGRUENT_ENERGY == 0.0015 and refine.FREE_SPIN_MARGIN == 0.005
+    assert refine.CONGRUENT_ENERGY == 0.0018 and refine.FREE_SPIN_MARGIN == 0.005
     got = refine._kept(held, free, lam, refine.FREE_SPIN_MARGIN, refine.CONGRUENT_ENERGY)
     assert got is (free if kept == "free" else held)
 
@@ -687,6 +687,19 @@ def test_a_contour_whose_given_orientation_fits_clearly_better_registers_from_it
     case = draw_case(0, 303)
     m = mm.match(case.source, case.target, element=element)
     assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
+def test_a_contour_turned_15_degrees_keeps_its_third_path():
+    """Drawn case 22 of ``bench/bench_sweep.py --seed 303`` (Sunnybrook SC-N-02 slice 3 ES,
+    108 -> 109 points, turned 15 degrees; CC0 data shipped with the package): the paths under the
+    rotation prior stop 7 degrees short (precision 0.19); the third contour path, the similarity
+    without the prior, is right (1.00) at a sigma^2 19 % lower and an elastic energy of 0.0015,
+    below CONGRUENT_ENERGY (0.0018; it was 0.0015, which lost this pair; rigid CPD 1.00)."""
+    pytest.importorskip("vtkmodules")
+    from bench_sweep import draw_case
+    case = draw_case(22, 303)
+    m = mm.match(case.source, case.target)
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
 
 

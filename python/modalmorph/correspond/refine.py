@@ -85,13 +85,19 @@ FREE_SPIN_MARGIN = 0.005
 #: sigma^2 may decide.  Measured on that fit: the drawn contours it lifts from below 0.5 to 1.00
 #: (sweep seeds 2026, 7, 11-13) have 0.0001-0.0006, every drawn gain there at most 0.0015; the real
 #: one-frame Sunnybrook slices (HF and N, ED -> ES and ES -> ED, Sclaroff's element and bars)
-#: 0.0021 or more, the energy of the lowest mode alone at 4.6 % of the RMS radius.  0.0015 lies
-#: between.  Sum of precision of the drawn contours (the 13 bench cases' five included in the first
-#: two), before -> after: seed 2026 17.03 -> 19.68, seed 7 16.49 -> 17.85, seeds 11-13 39.93 ->
-#: 41.66, and 192 contours of seeds 21-30, drawn after this value was chosen, 164.67 -> 173.73;
-#: none lower, and no real slice's turn changed.  Cost: its three EM runs, 35-40 % more CPU per
+#: 0.0021 or more, the energy of the lowest mode alone at 4.6 % of the RMS radius.  The value
+#: was first 0.0015, the top of the drawn gains; sum of precision of the drawn contours (the 13
+#: bench cases' five included in the first two), before -> after: seed 2026 17.03 -> 19.68, seed 7
+#: 16.49 -> 17.85, seeds 11-13 39.93 -> 41.66, and 192 contours of seeds 21-30, drawn after it was
+#: chosen, 164.67 -> 173.73; none lower, and no real slice's turn changed.  Seeds 41, 5, 101, 202
+#: and 303, drawn later, had a right third path just above it (seed 303 case 22, an N slice 3
+#: turned 15 degrees: energy 0.0015, sigma^2 19 % lower, precision 1.00 against 0.19), so it is
+#: now 0.0018, halfway between the drawn gains and the real slices.  There (Sclaroff's element /
+#: bars, 373 drawn contours each): seeds 41, 5, 101, 202, 303 83.44 -> 84.25 / 83.16 -> 83.16,
+#: seeds 21-30 174.74 -> 174.74 / 175.61 -> 176.78, seeds 2026, 7 and 11-13 unchanged; none lower,
+#: and none of the 64 real runs' turns changed.  Cost: its three EM runs, 35-40 % more CPU per
 #: contour match.  All of these, and the margins above: ``python bench/bench_contour_paths.py``.
-CONGRUENT_ENERGY = 0.0015
+CONGRUENT_ENERGY = 0.0018
 #: Elastic modes in the displacement basis.
 DEFORMATION_MODES = 32
 #: Most EM iterations, and the relative change of sigma^2 below which the EM stops.

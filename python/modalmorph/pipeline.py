@@ -280,8 +280,7 @@ def _modal_matching(models: _Models, count: int, opts: Options) -> tuple[ModalMa
 def _gaussian_start(models: _Models, opts: Options) -> RegistrationStart:
     """The registration's start for a pair of bar contours whose own modal matches are
     uninformative: the modal matching of Sclaroff's element on the same shapes (its models built
-    with the same options), its matches from the given orientation when a turned start won, and
-    whether that start was a spin (a near-circular contour; reported, as for any matching).
+    with the same options); contours only, so the 3D spin rule never applies to it.
 
     On contours the truss's modal objective is 0.58-1.13 (uninformative), so its registration
     started from the given orientation, which a turn of 20-30 degrees defeats: 7 of the 31 drawn
@@ -301,9 +300,8 @@ def _gaussian_start(models: _Models, opts: Options) -> RegistrationStart:
     count = default_match_modes(gaussian.modes1, gaussian.modes2, gaussian.X1.shape[1], "sclaroff")
     mm, objective = _modal_matching(gaussian, count, options)
     given = None if mm.given_index is None else _vertex_index(gaussian, mm.given_index)
-    spin = bool(mm.info.get("orientation", {}).get("spin", False))
     return RegistrationStart(_vertex_index(gaussian, mm.target_index),
-                             float("inf") if objective is None else objective, given, spin=spin,
+                             float("inf") if objective is None else objective, given, spin=False,
                              gaussian=True)
 
 

@@ -32,23 +32,24 @@ from .refine import DEFORMATION_MODES, register_vertices, vertex_basis
 INFORMATIVE_OBJECTIVE = 0.5
 #: When a turned start wins the modal matching
 #: (:func:`modalmorph.correspond.matching.best_alternation`), the registration also runs from the
-#: given orientation's matches, and sigma^2 has the last word with this margin: in 3D the turned start's registration is kept only when its final sigma^2 is lower
-#: by more than this fraction than the given orientation's; on a contour the given orientation's
-#: replaces it only when it is the one lower by more than this fraction.
+#: given orientation's matches, and sigma^2 has the last word with this margin: in 3D the turned
+#: start's registration is kept only when its final sigma^2 is lower by more than this fraction
+#: than the given orientation's; on a contour the given orientation's replaces it only when it is
+#: the one lower by more than this fraction.
 #:
-#: 3D.  The modal affinity cannot see a spin about a near-symmetry axis: on
-#: the CAP epicardium, starts spun 22-46 degrees won the modal objective by 15-16 % and were wrong
-#: (found on 80 drawn cases of an earlier version of bench/bench_sweep.py: precision 0.04-0.16
-#: on 5 of the 9 3D turned wins, 1.00 from the given orientation), while their registrations
-#: fitted worse (sigma^2 26-59 % higher) or tied (within 0.03 %).  5 % is many times the ties and
-#: well below the misfits.  On the sweep as shipped (``--seed 2026``
-#: and ``--seed 7``, drawn afterwards) the check lifts two CAP epicardium pairs of seed 7 from
-#: 0.23 and 0.15 to 1.00 and changes no other 3D case.  A start that spins the source about an
-#: axis of near-symmetry is not put to sigma^2 at all: the given orientation's matches are the
-#: start.  On the drawn surfaces of seeds 2026, 7, 11, 23 and 41 (about 100) a turned start won
-#: in 3D four times, each a spin about the ventricle's long axis and each wrong (precision 0.15-
-#: 0.76 against 0.94-1.00 from the given orientation); on one (seed 41, case 01) its registration
-#: fitted 44 % better, the modes absorbing a 13-degree error of the pose, so sigma^2 kept it.
+#: 3D.  The modal affinity cannot see a spin about a near-symmetry axis: on the CAP epicardium,
+#: starts spun 22-46 degrees won the modal objective by 15-16 % and were wrong (found on 80 drawn
+#: cases of an earlier version of bench/bench_sweep.py: precision 0.04-0.16 on 5 of the 9 3D
+#: turned wins, 1.00 from the given orientation), while their registrations fitted worse (sigma^2
+#: 26-59 % higher) or tied (within 0.03 %).  5 % is many times the ties and well below the
+#: misfits.  On the sweep as shipped (``--seed 2026`` and ``--seed 7``, drawn afterwards) the
+#: check lifts two CAP epicardium pairs of seed 7 from 0.23 and 0.15 to 1.00 and changes no other
+#: 3D case.  A start that spins the source about an axis of near-symmetry is not put to sigma^2 at
+#: all: the given orientation's matches are the start.  On the drawn surfaces of seeds 2026, 7,
+#: 11, 23 and 41 (about 100) a turned start won in 3D four times, each a spin about the
+#: ventricle's long axis and each wrong (precision 0.15-0.76 against 0.94-1.00 from the given
+#: orientation); on one (seed 41, case 01) its registration fitted 44 % better, the modes
+#: absorbing a 13-degree error of the pose, so sigma^2 kept it.
 #: Seeds 5, 13, 31 and 50, drawn afterwards: seven more 3D wins, all such spins and all wrong.
 #: Turned starts about other axes keep the sigma^2 check: on ``synthetic.surface_pair`` turned 60
 #: degrees (no near-symmetry) one wins on 7 of 8 pairs and its registration is the more precise

@@ -703,6 +703,21 @@ def test_a_contour_turned_15_degrees_keeps_its_third_path():
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
 
 
+def test_a_contour_registers_from_the_given_orientation_by_its_third_path():
+    """Drawn case 13 of ``bench/bench_sweep.py --seed 41`` (Sunnybrook SC-N-02 slice 6 ES,
+    54 -> 55 points): a start turned 25 degrees wins the modal objective and registers to 0.50
+    (rigid CPD 1.00; the truth is 12 degrees).  From the given orientation's matches the third
+    contour path fits with a sigma^2 fifty times lower at an elastic energy of 0.0016: kept since
+    CONGRUENT_ENERGY is 0.0018, and then preferred to the turned start's registration by sigma^2
+    (TURNED_MARGIN) - both rules are needed (1.00)."""
+    pytest.importorskip("vtkmodules")
+    from bench_sweep import draw_case
+    case = draw_case(13, 41)
+    m = mm.match(case.source, case.target)
+    assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
 def test_a_contour_tie_keeps_the_turned_start():
     """Drawn case 02 of ``bench/bench_sweep.py --seed 303`` with bars (Sunnybrook SC-N-02 slice 3
     ED, 95 -> 105 points): the turned start's registration is right (precision 1.00) at a sigma^2

@@ -135,7 +135,8 @@ def chosen(p: Pair, paths: list, samples: dict, keep: Callable) -> np.ndarray:
     regs = [refine.fine_stage(q.V1, q.V2, q.Phi, q.lam,
                               replace(keep(c.held, c.free), iterations=c.iterations), q.normals,
                               samples) for c in paths]
-    return vertices.matched(p.source, p.target, q, vertices.kept_start(regs, q.chosen)[0])[1]
+    kept = vertices.kept_start(regs, q.chosen, q.V1.shape[1])[0]
+    return vertices.matched(p.source, p.target, q, kept)[1]
 
 
 def rule_keep(p: Pair, margin: Optional[float], energy: Optional[float]) -> Callable:

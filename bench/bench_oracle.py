@@ -111,9 +111,9 @@ def run(case: C.Case) -> dict:
         return case.score(np.asarray(m.positions, dtype=np.float64))
 
     out = {"current": score(keeping)}
-    # The registration the match kept: of the turned start's and the given orientation's, in 3D
-    # after a turned modal start, as refined_vertices keeps it.
-    kept = vertices.kept_start(regs, "")[0]
+    # The registration the match kept: of the turned start's and the given orientation's after a
+    # turned modal start, as refined_vertices keeps it.
+    kept = vertices.kept_start(regs, "", case.source.dim)[0]
     out["held"] = score(holding(lambda V1: fit_similarity(V1, truth), True))
     oracle_held = held[-1]
     dim = case.source.dim

@@ -516,6 +516,17 @@ def _case(name):
         pytest.skip(str(exc))
 
 
+def _drawn(number, seed):
+    """Case ``number`` of ``bench/bench_sweep.py --seed`` ``seed`` (skipped without its data)."""
+    pytest.importorskip("vtkmodules")
+    import cases
+    from bench_sweep import draw_case
+    try:
+        return draw_case(number, seed)
+    except cases.CaseUnavailable as exc:
+        pytest.skip(str(exc))
+
+
 def _rigid_cpd(c):
     pycpd = pytest.importorskip("pycpd")
     f1, f2 = frame_of(c.source.points), frame_of(c.target.points)
@@ -662,13 +673,7 @@ def test_a_spun_epicardium_registers_from_the_given_orientation():
     objective by 14 %, and its registration would fit 44 % better in sigma^2 while being wrong
     (precision 0.76); the refinement registers from the given orientation's matches alone (0.94;
     rigid CPD 1.00)."""
-    pytest.importorskip("vtkmodules")
-    import cases
-    from bench_sweep import draw_case
-    try:
-        case = draw_case(1, 41)
-    except cases.CaseUnavailable as e:
-        pytest.skip(str(e))
+    case = _drawn(1, 41)
     m = mm.match(case.source, case.target)
     assert m.info["orientation"]["start"] != 0 and m.info["orientation"]["spin"]
     assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
@@ -682,9 +687,7 @@ def test_a_contour_whose_given_orientation_fits_clearly_better_registers_from_it
     degrees wins the modal objective (a spin: the contour is near-circular), and its registration
     is wrong (precision 0.00 with Sclaroff's element, 0.16 with bars); the given orientation's
     fits 21-27 % better in sigma^2 and is right (1.00; rigid CPD 1.00), so the contour keeps it."""
-    pytest.importorskip("vtkmodules")
-    from bench_sweep import draw_case
-    case = draw_case(0, 303)
+    case = _drawn(0, 303)
     m = mm.match(case.source, case.target, element=element)
     assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
@@ -696,9 +699,7 @@ def test_a_contour_turned_15_degrees_keeps_its_third_path():
     rotation prior stop 7 degrees short (precision 0.19); the third contour path, the similarity
     without the prior, is right (1.00) at a sigma^2 19 % lower and an elastic energy of 0.0015,
     below CONGRUENT_ENERGY (0.0018; it was 0.0015, which lost this pair; rigid CPD 1.00)."""
-    pytest.importorskip("vtkmodules")
-    from bench_sweep import draw_case
-    case = draw_case(22, 303)
+    case = _drawn(22, 303)
     m = mm.match(case.source, case.target)
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
 
@@ -710,9 +711,7 @@ def test_a_contour_registers_from_the_given_orientation_by_its_third_path():
     contour path fits with a sigma^2 fifty times lower at an elastic energy of 0.0016: kept since
     CONGRUENT_ENERGY is 0.0018, and then preferred to the turned start's registration by sigma^2
     (TURNED_MARGIN) - both rules are needed (1.00)."""
-    pytest.importorskip("vtkmodules")
-    from bench_sweep import draw_case
-    case = draw_case(13, 41)
+    case = _drawn(13, 41)
     m = mm.match(case.source, case.target)
     assert m.info["refine"]["start"].startswith("modal matches from the given orientation")
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
@@ -723,9 +722,7 @@ def test_a_contour_tie_keeps_the_turned_start():
     ED, 95 -> 105 points): the turned start's registration is right (precision 1.00) at a sigma^2
     0.8 % above the given orientation's, which is wrong (0.00): on a contour a tie keeps the
     turned start (:data:`modalmorph.correspond.vertices.TURNED_MARGIN`)."""
-    pytest.importorskip("vtkmodules")
-    from bench_sweep import draw_case
-    case = draw_case(2, 303)
+    case = _drawn(2, 303)
     m = mm.match(case.source, case.target, element="axial")
     assert m.info["refine"]["start"].startswith("modal matches")
     assert not m.info["refine"]["start"].startswith("modal matches from the given")

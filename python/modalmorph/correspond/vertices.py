@@ -145,7 +145,7 @@ def refined_vertices(source: Shape, target: Shape, frame1: Frame, modes1: Modes,
     samples: dict = {}                     # the farthest-point samples, drawn once for every start
     regs = [register_vertices(inputs.V1, inputs.V2, inputs.Phi, inputs.lam, start, inputs.normals,
                               inputs.between, samples=samples) for start in inputs.starts]
-    reg, chosen = kept_start(regs, inputs.chosen)
+    reg, chosen = kept_start(regs, inputs.chosen, inputs.V1.shape[1])
     target_index, positions, confidence = matched(source, target, inputs, reg)
     info = dict(method="modal-cpd", iterations=reg.iterations, converged=bool(reg.converged),
                 start=chosen,
@@ -218,24 +218,22 @@ def registration_inputs(source: Shape, target: Shape, frame1: Frame, modes1: Mod
     return RegistrationInputs(V1, V2, frame2, Phi, lam, starts, chosen, normals, between)
 
 
-def kept_start(regs: list, chosen: str) -> tuple:
+def kept_start(regs: list, chosen: str, dim: int) -> tuple:
     """The registration kept among those of :attr:`RegistrationInputs.starts` (``regs``), with
-    every run's iterations and its ``start`` label: the first (the turned start's), unless there
-    is a second (the given orientation's) and, in 3D (read from the registrations' rotations),
-    the first does not fit better by :data:`TURNED_MARGIN`, or on a contour the second fits
-    better by that margin."""
-    reg = regs[0]
-    if len(regs) > 1:
-        turned, given = regs[0].sigma2, regs[1].sigma2
-        if regs[0].similarity.rotation.shape[0] == 3:
-            if not turned < (1.0 - TURNED_MARGIN) * given:
-                reg, chosen = regs[1], "modal matches from the given orientation (the turned " \
-                    "start's registration fitted no better)"
-        elif given < (1.0 - TURNED_MARGIN) * turned:
-            reg, chosen = regs[1], "modal matches from the given orientation (its registration " \
-                "fitted clearly better than the turned start's)"
-        reg = replace(reg, iterations=sum(r.iterations for r in regs))
-    return reg, chosen
+    every run's iterations and its ``start`` label.  With a second one (the given orientation's
+    beside the turned start's) one of the two is the default, the given orientation's in 3D
+    (``dim``) and the turned start's on a contour, and the other replaces it only when its
+    sigma^2 is lower by more than :data:`TURNED_MARGIN`."""
+    if len(regs) == 1:
+        return regs[0], chosen
+    turned, given = regs
+    default, challenger = (given, turned) if dim == 3 else (turned, given)
+    reg = challenger if challenger.sigma2 < (1.0 - TURNED_MARGIN) * default.sigma2 else default
+    if reg is given:
+        chosen = "modal matches from the given orientation " + (
+            "(the turned start's registration fitted no better)" if dim == 3 else
+            "(its registration fitted clearly better than the turned start's)")
+    return replace(reg, iterations=turned.iterations + given.iterations), chosen
 
 
 def matched(source: Shape, target: Shape, inputs: RegistrationInputs,

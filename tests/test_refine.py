@@ -206,8 +206,10 @@ def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     """register_vertices runs the free-mode path, the similarity-first path and the similarity
     without a rotation prior then the modes from the start, continues each against the whole
     contour (its vertices and the points between them) from its own sigma^2, and keeps the
-    continuation of the first two with the smaller sigma^2 there (each run recorded; the third,
-    measured at a sigma^2 1.000001 times theirs on this contour, is not kept)."""
+    continuation of the first two with the smaller sigma^2 there, unless the fourth path (the
+    similarity-first path run against the whole contour from the start) fits better with no more
+    elastic energy (each run recorded; the third, measured at a
+    sigma^2 1.000001 times theirs on this contour, is not kept)."""
     from modalmorph.correspond.normals import SEGMENT_POINTS
     pair = synthetic.contour_pair(seed=0)
     runs = []
@@ -215,19 +217,25 @@ def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
 
     def recording(X, Z, Phi, lam, start, sigma2, *args, **kwargs):
         reg = original(X, Z, Phi, lam, start, sigma2, *args, **kwargs)
-        runs.append((Phi.shape[2], kwargs.get("neighbours", "fine"), sigma2, reg.sigma2, len(Z)))
+        energy = refine.elastic_energy(reg, lam) if lam.size else 0.0
+        runs.append((Phi.shape[2], kwargs.get("neighbours", "fine"), sigma2, reg.sigma2, len(Z),
+                     energy))
         return reg
 
     monkeypatch.setattr(refine, "register", recording)
     m = mm.match(pair.source, pair.target)
     coarse = [r for r in runs if r[1] is None]
-    assert [r[0] > 0 for r in coarse] == [True, False, True, False, True, True, True, True]
+    assert [r[0] > 0 for r in coarse] == [True, False, True, False, True, True, True, True,
+                                          False, True]
     n2 = pair.target.n
-    assert [r[4] for r in coarse] == [n2] * 5 + [n2 * (1 + SEGMENT_POINTS)] * 3
+    assert [r[4] for r in coarse] == [n2] * 5 + [n2 * (1 + SEGMENT_POINTS)] * 5
     assert (coarse[5][2], coarse[6][2], coarse[7][2]) == (coarse[0][3], coarse[2][3], coarse[4][3])
     assert coarse[3][2] == coarse[0][2] and coarse[4][2] == coarse[3][3]
-    kept = min(coarse[5][3], coarse[6][3])
-    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(kept) * frame_of(pair.target.points).scale)
+    assert coarse[9][2] == coarse[8][3]
+    held = min(coarse[5], coarse[6], key=lambda r: r[3])
+    whole = coarse[9]
+    kept = whole if whole[3] < held[3] and whole[5] <= held[5] else held
+    assert m.info["refine"]["sigma"] == pytest.approx(np.sqrt(kept[3]) * frame_of(pair.target.points).scale)
 
 
 def test_posterior_survives_a_tiny_variance():
@@ -727,6 +735,45 @@ def test_a_contour_tie_keeps_the_turned_start():
     assert m.info["refine"]["start"].startswith("modal matches")
     assert not m.info["refine"]["start"].startswith("modal matches from the given")
     assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
+@pytest.mark.parametrize("seed, number, element", [(12, 6, "sclaroff"), (12, 6, "axial"),
+                                                   (88, 34, "sclaroff")])
+def test_a_contour_fitted_against_the_whole_contour_from_its_start(seed, number, element):
+    """Drawn cases of ``bench/bench_sweep.py`` (CC0 data shipped with the package) whose vertex
+    paths, continued against the whole contour, stay in the basin their slide chose: seed 12 case
+    06 (Sunnybrook SC-HF-I-07 slice 8 ED, 63 -> 57 points; 0.11 with Sclaroff's element, 0.00
+    with bars) and seed 88 case 34 (SC-N-02 slice 7 ED, 129 -> 129; 0.00; drawn after the rule
+    was chosen).  The fourth contour path, the similarity-first path run against the whole
+    contour from the start, fits better with less deformation and is right (1.00)."""
+    case = _drawn(number, seed)
+    m = mm.match(case.source, case.target, element=element)
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
+def test_the_whole_contour_path_must_not_deform_more():
+    """Drawn case 16 of ``bench/bench_sweep.py --seed 2026`` (Sunnybrook SC-HF-I-07 slice 1 ED,
+    31 -> 25 points, turned 21 degrees): the fourth contour path fits 1.4 % better in sigma^2 but
+    with more elastic energy (0.0044 against 0.0040), 15 degrees short of the turn (precision
+    0.19); the kept path is right (1.00).  Kept by sigma^2 alone it would lose the pair."""
+    case = _drawn(16, 2026)
+    m = mm.match(case.source, case.target)
+    assert case.score(np.asarray(m.positions))["precision"] >= 0.95
+
+
+@pytest.mark.parametrize("ratio, energy, dominates", [(0.99, 0.5, True), (0.99, 1.0, True),
+                                                      (0.99, 1.01, False), (1.0, 0.5, False),
+                                                      (1.01, 0.0, False)])
+def test_the_whole_contour_path_is_kept_when_better_on_both_terms(ratio, energy, dominates):
+    """_dominates: a strictly smaller sigma^2 and no more elastic energy w^T Lambda w (energy and
+    sigma^2 relative to the other registration's)."""
+    lam = np.array([1.0, 4.0])
+    sim = Similarity(np.eye(2), 1.0, np.zeros(2))
+    make = lambda e, s2: refine.Registration(np.zeros((3, 2)), sim,  # noqa: E731
+                                             np.sqrt(np.array([e / 2, e / 8])), s2, 0.1, 1)
+    held = make(0.002, 1e-3)
+    whole = make(energy * 0.002, ratio * 1e-3)
+    assert refine._dominates(whole, held, lam) is dominates
 
 
 # ----------------------------------------------------------------------------- every vertex, invariances

@@ -594,8 +594,8 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the start sets the basin
     and the data the rest.  Two paths leave the start: the modes free from
     the first step, and the similarity settled first with the modes released from its end; the
-    one with the smaller final sigma^2 is kept (contours: a third, see below).  Coarse to fine: the EM runs with the exact
-    posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
+    one with the smaller final sigma^2 is kept (contours: two more, see below).  Coarse to fine:
+    the EM runs with the exact posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
     returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``normals``: unsigned
@@ -604,9 +604,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     normalised target frame) or None.  When the whole target is the coarse one, both paths
     then continue against the vertices and those points together, so that the source settles
     on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept;
-    with them a third path, the similarity without a rotation prior and then the modes, replaces
-    it only if it fits nearly undeformed and better (:data:`FREE_SPIN_MARGIN`,
-    :data:`CONGRUENT_ENERGY`).
+    a fourth path, the second one run against the whole contour from the start, replaces it when
+    it fits better with no more elastic energy (:func:`_dominates`); and a third
+    path, the similarity without a rotation prior and then the modes, replaces the result only if
+    it fits nearly undeformed and better (:data:`FREE_SPIN_MARGIN`, :data:`CONGRUENT_ENERGY`).
     ``samples``: a dict the caller keeps to share the farthest-point samples between
     registrations of the same V1 and V2 (filled here; None: not kept).  ``options`` are those of
     :func:`register`.
@@ -626,7 +627,8 @@ class CoarsePaths:
     Attributes
     ----------
     held : Registration
-        The better fitting (smaller sigma^2) of the two paths: what is kept without the third.
+        The better fitting (smaller sigma^2) of the two paths, or on a contour the fourth path
+        where it dominates them (:func:`_dominates`): what is kept without the third.
     free : Registration or None
         A contour's third path (the similarity without a rotation prior, then the modes),
         continued against the whole contour; None where it is not run.
@@ -650,7 +652,7 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
     ``bench/bench_contour_paths.py`` times it against)."""
     X, Z, P, coarse, sigma2 = coarse_inputs(V1, V2, Phi, start, normals, samples, options)
     runs = _two_paths(X, Z, P, lam, start, sigma2, coarse)
-    candidates, free = [runs[0], runs[2]], None
+    held, free = min(runs[0], runs[2], key=lambda r: r.sigma2), None
     if between is not None and normals is not None and V2.shape[0] <= COARSE_POINTS:
         # Against its vertices alone, a contour registered to another sampling of a contour fits
         # best with vertices facing vertices: the smaller sigma^2 can come from sliding along it
@@ -665,11 +667,17 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
         contour = np.vstack([Z, between[0]])
         spun = _similarity_first(X, Z, P, lam, start, sigma2, coarse, 0.0) if third else []
         onward = [register(X, contour, P, lam, r.similarity, r.sigma2, r.weights, **dense)
-                  for r in candidates + spun[1:]]
-        runs += spun + onward
-        candidates, free = onward[:2], (onward[2] if third else None)
-    return CoarsePaths(min(candidates, key=lambda r: r.sigma2), free,
-                       sum(r.iterations for r in runs))
+                  for r in [runs[0], runs[2]] + spun[1:]]
+        # A continued vertex path keeps the basin its modes chose against the vertices; the
+        # similarity-first path run against the contour from the start can avoid it, and
+        # replaces it only when better on both of the objective's terms, the fit and the
+        # deformation (:func:`_dominates`).
+        whole = _on_the_contour(X, contour, P, lam, start, dense)
+        runs += spun + onward + whole
+        held = min(onward[0], onward[1], key=lambda r: r.sigma2)
+        held = whole[1] if _dominates(whole[1], held, lam) else held
+        free = onward[2] if third else None
+    return CoarsePaths(held, free, sum(r.iterations for r in runs))
 
 
 def coarse_inputs(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, start: Similarity,
@@ -727,6 +735,26 @@ def _similarity_first(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.nda
     ``spin`` (0: none), and the modes released from its end: [similarity only, released]."""
     pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=spin))
     return [pre, register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)]
+
+
+def _on_the_contour(X: np.ndarray, contour: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
+                    start: Similarity, options: dict) -> list[Registration]:
+    """A contour's fourth path, the similarity-first path run against the whole contour (its
+    vertices and the points between them) instead of the vertices: the similarity alone from
+    ``start`` at CPD's sigma^2 there under the rotation prior (:data:`SPIN_PRIOR`), then the modes
+    released with the rotation held (:data:`ONWARD_SPIN`); ``options`` those of the
+    continuations (the contour's normals).  Returned as [similarity only, released]."""
+    sigma2 = spread_variance(start.apply(X), contour)
+    pre = register(X, contour, Phi[:, :, :0], lam[:0], start, sigma2,
+                   **dict(options, spin=SPIN_PRIOR))
+    return [pre, register(X, contour, Phi, lam, pre.similarity, pre.sigma2, **options)]
+
+
+def _dominates(a: Registration, b: Registration, lam: np.ndarray) -> bool:
+    """Whether ``a`` fits better than ``b`` (a smaller sigma^2) with no more elastic energy
+    (:func:`elastic_energy`; ``lam`` the modes' relative eigenvalues): better on both terms of the
+    registration's objective, the data's and the prior's."""
+    return a.sigma2 < b.sigma2 and elastic_energy(a, lam) <= elastic_energy(b, lam)
 
 
 def _kept(held: Registration, free: Registration, lam: np.ndarray, margin: float,

@@ -1,6 +1,7 @@
 """Transition quality on every acceptance case of issue 10 (a table).
 
     python bench/bench_transitions.py [--data DIR] [--only TEXT]
+    bench/.venv/bin/python bench/bench_transitions.py --sweep SEED [--count N] [--only TEXT]
 
 Cases: issue 10's dimpled limacon (32 -> 28 nodes, bent, contracted, turned 12 degrees), the
 synthetic contour and surface pairs, every embedded Sunnybrook slice pair at full resolution (16
@@ -14,6 +15,11 @@ target's bounding-box diagonal; tests/transition_quality.py), 2D self-intersecti
 triangles (largest over the frames), goals moved by the robust weights, settling time (1/omega_1)
 and whether the stop test held, seconds, and the bounds failed (excursion 10 %, overshoot 5 %, final
 mean 1 %, Hausdorff 3 %, no self-intersection, no flipped triangle).
+
+``--sweep SEED`` runs, instead of those cases, the first N (``--count``, default 40) draws of
+``bench/bench_sweep.py``'s generator with that seed: real shapes no test or constant was tuned on
+(Sunnybrook contours and CAP / lofted LV surfaces, warped, turned, scaled and resampled
+independently on both sides; it needs the bench's venv for VTK, and CAP's data as there).
 """
 from __future__ import annotations
 
@@ -63,6 +69,20 @@ def cases(data: Path):
             print(f"note: CAP LV {wall} skipped: {ed} or {es} is absent (--data DIR)", file=sys.stderr)
 
 
+def swept(seed: int, count: int):
+    """The drawn cases of ``bench/bench_sweep.py`` (seed, first ``count``): name, source, target."""
+    sys.path.insert(0, str(REPO / "bench"))
+    import cases as C
+    from bench_sweep import draw_case
+    for number in range(count):
+        try:
+            case = draw_case(number, seed)
+        except C.CaseUnavailable as why:
+            print(f"note: case {number} skipped: {why}", file=sys.stderr)
+            continue
+        yield case.name, case.source, case.target
+
+
 def options(element: str, path: str, S: Shape) -> dict:
     opts = dict(element=element, scale=path)
     if path == "reduced" and element == "sclaroff":
@@ -75,12 +95,16 @@ def main() -> None:
     parser.add_argument("--data", type=Path, default=Path(os.environ.get(
         "MODALMORPH_CAP_DATA", REPO.parent / "shared" / "data" / "cap-lv-mean")))
     parser.add_argument("--only", default="", help="run the cases whose name contains this text")
+    parser.add_argument("--sweep", type=int, default=None, metavar="SEED",
+                        help="run bench/bench_sweep.py's drawn cases of this seed instead")
+    parser.add_argument("--count", type=int, default=40, help="drawn cases of --sweep")
     args = parser.parse_args()
     print("| case | nodes | element | path | damping | excursion | overshoot | final mean | final Hausdorff "
           "| crossings / flipped | goals moved | settled at | converged | s | fails |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     total = bad = folded = 0
-    for name, S, T in cases(args.data):
+    pairs = cases(args.data) if args.sweep is None else swept(args.sweep, args.count)
+    for name, S, T in pairs:
         if args.only not in name:
             continue
         for element in ("sclaroff", "axial"):

@@ -6,9 +6,8 @@
 A contour's registration (:func:`modalmorph.correspond.refine.register_vertices`) runs two EM
 paths from its start and keeps the one with the smaller sigma^2 against the whole contour (or a
 fourth path, the similarity-first path run against the whole contour from the start, where it
-dominates them:
-:func:`modalmorph.correspond.refine._dominates`; the rules here leave that choice as shipped); a
-third path, the similarity without the rotation prior and then the modes
+dominates them: :func:`modalmorph.correspond.refine._dominates`; the rules here leave that choice
+as shipped); a third path, the similarity without the rotation prior and then the modes
 (:func:`modalmorph.correspond.refine._similarity_first` with no prior), replaces it only when
 :func:`modalmorph.correspond.refine._kept` says so: its elastic energy w^T Lambda w below
 ``CONGRUENT_ENERGY`` and its sigma^2 below (1 - ``FREE_SPIN_MARGIN``) of the other's.  This bench

@@ -592,10 +592,10 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     Started from ``start`` (the similarity fitted to the modal matches, or the given orientation
     when they are uninformative: :data:`modalmorph.correspond.vertices.INFORMATIVE_OBJECTIVE`)
     with w = 0 and CPD's global sigma^2 (:func:`spread_variance`), so the start sets the basin
-    and the data the rest.  Two paths leave the start: the modes free from
-    the first step, and the similarity settled first with the modes released from its end; the
-    one with the smaller final sigma^2 is kept (contours: two more, see below).  Coarse to fine:
-    the EM runs with the exact posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
+    and the data the rest.  Two paths leave the start: the modes free from the first step, and
+    the similarity settled first with the modes released from its end; the one with the smaller
+    final sigma^2 is kept (contours: two more, see below).  Coarse to fine: the EM runs with the
+    exact posterior on at most :data:`COARSE_POINTS` farthest-point samples of each shape; larger
     shapes then continue on at most :data:`FIT_POINTS` samples with the posterior truncated to
     :data:`NEIGHBOURS` neighbours.  Finally every source vertex moves by the fitted field: the
     returned positions are y_i = s R (x_i + Phi_i w) + t for all of V1.  ``normals``: unsigned
@@ -605,9 +605,9 @@ def register_vertices(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.n
     then continue against the vertices and those points together, so that the source settles
     on the contour, not on its vertex sample, and the one with the smaller sigma^2 there is kept;
     a fourth path, the second one run against the whole contour from the start, replaces it when
-    it fits better with no more elastic energy (:func:`_dominates`); and a third
-    path, the similarity without a rotation prior and then the modes, replaces the result only if
-    it fits nearly undeformed and better (:data:`FREE_SPIN_MARGIN`, :data:`CONGRUENT_ENERGY`).
+    it fits better with no more elastic energy (:func:`_dominates`); and a third path, the
+    similarity without a rotation prior and then the modes, replaces the result only if it fits
+    nearly undeformed and better (:data:`FREE_SPIN_MARGIN`, :data:`CONGRUENT_ENERGY`).
     ``samples``: a dict the caller keeps to share the farthest-point samples between
     registrations of the same V1 and V2 (filled here; None: not kept).  ``options`` are those of
     :func:`register`.

@@ -208,8 +208,8 @@ def test_registration_keeps_the_better_fitting_of_its_two_paths(monkeypatch):
     contour (its vertices and the points between them) from its own sigma^2, and keeps the
     continuation of the first two with the smaller sigma^2 there, unless the fourth path (the
     similarity-first path run against the whole contour from the start) fits better with no more
-    elastic energy (each run recorded; the third, measured at a
-    sigma^2 1.000001 times theirs on this contour, is not kept)."""
+    elastic energy (each run recorded; the third, measured at a sigma^2 1.000001 times theirs on
+    this contour, is not kept)."""
     from modalmorph.correspond.normals import SEGMENT_POINTS
     pair = synthetic.contour_pair(seed=0)
     runs = []

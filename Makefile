@@ -21,7 +21,9 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(VENV)/bin/modalmorph demo -o modalmorph-demo
 
-test: test-pip test-debian test-paraview test-slicer test-mutation
+# ParaView's setup before the Debian run: python3-paraview brings the VTK 9.2 of that stack, so the
+# core's tests that build their shapes with VTK (the drawn real cases) run on it too.
+test: test-pip test-paraview test-debian test-slicer test-mutation
 
 test-pip: $(VENV)/.installed
 	$(PY) -m pytest -q tests --ignore=tests/slicer --ignore=tests/test_paraview.py --ignore=tests/test_paraview_labels.py

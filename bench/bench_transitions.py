@@ -53,7 +53,7 @@ def cases(data: Path):
     yield "synthetic surface", s.source, s.target
     base = resources.files("modalmorph") / "data" / "sunnybrook"
     for case in ("SC-HF-I-07", "SC-N-02"):
-        for i in range(1, 9):
+        for i in range(1, 10):
             pair = []
             for phase in ("ED", "ES"):
                 with resources.as_file(base / case / "2d" / f"slice{i:02d}_{phase}.vtp") as p:

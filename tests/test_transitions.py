@@ -60,39 +60,39 @@ def test_synthetic_transitions_are_bounded(which, config, contour_pair, surface_
     assert not [k for k in failures(q) if k in BOUNDS], q
 
 
+def _embedded_slices() -> list:
+    """(patient, slice) of every embedded Sunnybrook slice with both phases (no VTK needed)."""
+    base = resources.files("modalmorph") / "data" / "sunnybrook"
+    return [(case, i) for case in ("SC-HF-I-07", "SC-N-02") for i in range(1, 10)
+            if all((base / case / "2d" / f"slice{i:02d}_{phase}.vtp").is_file()
+                   for phase in ("ED", "ES"))]
+
+
 def _sunnybrook():
     vtkio = pytest.importorskip("modalmorph.io.vtkio")
     base = resources.files("modalmorph") / "data" / "sunnybrook"
     out = []
-    for case in ("SC-HF-I-07", "SC-N-02"):
-        for i in range(1, 9):
-            pair = []
-            for phase in ("ED", "ES"):
-                path = base / case / "2d" / f"slice{i:02d}_{phase}.vtp"
-                if not path.is_file():
-                    break
-                with resources.as_file(path) as p:
-                    pair.append(vtkio.shape_from_polydata(vtkio.read_polydata(p), dim=2))
-            if len(pair) == 2:
-                out.append((f"{case}-{i}", *pair))
+    for case, i in _embedded_slices():
+        pair = []
+        for phase in ("ED", "ES"):
+            with resources.as_file(base / case / "2d" / f"slice{i:02d}_{phase}.vtp") as p:
+                pair.append(vtkio.shape_from_polydata(vtkio.read_polydata(p), dim=2))
+        out.append((f"{case}-{i}", *pair))
     return out
 
 
-SUNNYBROOK = [f"{c}-{i}" for c in ("SC-HF-I-07", "SC-N-02") for i in range(1, 9)]
+SUNNYBROOK = [f"{case}-{i}" for case, i in _embedded_slices()]
 
 
 def _slice_run(index: int, element: str):
     """Embedded Sunnybrook pair ``index`` morphed with the ``element``'s configuration number
-    index % 4: (name, configuration, quality); skipped when the slice is not embedded."""
-    pairs = _sunnybrook()
-    if index >= len(pairs):
-        pytest.skip("slice not embedded")
-    name, S, T = pairs[index]
+    index % 4: (name, configuration, quality)."""
+    name, S, T = _sunnybrook()[index]
     config = [c for c in CONFIGS if c["element"] == element][index % 4]
     return name, config, quality(mm.morph(S, T, **_options(config, S)), S, T)
 
 
-@pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
+@pytest.mark.parametrize("index", range(len(SUNNYBROOK)), ids=SUNNYBROOK)
 def test_sunnybrook_slice_transitions_are_bounded(index):
     """Every embedded slice pair at full resolution, each with one of the Sclaroff configurations
     in turn (all of them, both elements, are in bench/bench_transitions.py)."""
@@ -100,7 +100,7 @@ def test_sunnybrook_slice_transitions_are_bounded(index):
     assert not [k for k in failures(q) if k in BOUNDS], (name, config, q)
 
 
-@pytest.mark.parametrize("index", range(16), ids=SUNNYBROOK)
+@pytest.mark.parametrize("index", range(len(SUNNYBROOK)), ids=SUNNYBROOK)
 def test_sunnybrook_slice_transitions_on_bars_are_bounded(index):
     """The same pairs on the bar element, each with one of its configurations in turn: within
     every bound, no crossing in any frame (before fold-free goals 5 of the 64 bar runs crossed,

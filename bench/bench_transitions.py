@@ -27,7 +27,6 @@ import argparse
 import os
 import sys
 import time
-from importlib import resources
 from pathlib import Path
 
 
@@ -39,6 +38,7 @@ import modalmorph as mm  # noqa: E402
 from modalmorph import synthetic  # noqa: E402
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
 from modalmorph.shape import Shape  # noqa: E402
+from bench_real_turns import slice_pairs  # noqa: E402
 from test_transitions import dimpled_pair  # noqa: E402
 from transition_quality import BOUNDS, failures, quality  # noqa: E402
 
@@ -51,16 +51,7 @@ def cases(data: Path):
     c, s = synthetic.contour_pair(seed=1), synthetic.surface_pair(seed=1)
     yield "synthetic contour", c.source, c.target
     yield "synthetic surface", s.source, s.target
-    base = resources.files("modalmorph") / "data" / "sunnybrook"
-    for case in ("SC-HF-I-07", "SC-N-02"):
-        for i in range(1, 10):
-            pair = []
-            for phase in ("ED", "ES"):
-                with resources.as_file(base / case / "2d" / f"slice{i:02d}_{phase}.vtp") as p:
-                    if p.is_file():
-                        pair.append(shape_from_polydata(read_polydata(p), dim=2))
-            if len(pair) == 2:
-                yield f"{case} slice {i}", pair[0], pair[1]
+    yield from slice_pairs()
     for wall in ("endo", "epi"):
         ed, es = data / f"merged_ED_{wall}.vtp", data / f"merged_ES_{wall}.vtp"
         if ed.is_file() and es.is_file():

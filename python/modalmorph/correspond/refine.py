@@ -672,7 +672,8 @@ def coarse_paths(V1: np.ndarray, V2: np.ndarray, Phi: np.ndarray, lam: np.ndarra
         # similarity-first path run against the contour from the start can avoid it, and
         # replaces it only when better on both of the objective's terms, the fit and the
         # deformation (:func:`_dominates`).
-        whole = _on_the_contour(X, contour, P, lam, start, dense)
+        whole = _similarity_first(X, contour, P, lam, start,
+                                  spread_variance(start.apply(X), contour), dense, SPIN_PRIOR)
         runs += spun + onward + whole
         held = min(onward[0], onward[1], key=lambda r: r.sigma2)
         held = whole[1] if _dominates(whole[1], held, lam) else held
@@ -735,19 +736,6 @@ def _similarity_first(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.nda
     ``spin`` (0: none), and the modes released from its end: [similarity only, released]."""
     pre = register(X, Z, Phi[:, :, :0], lam[:0], start, sigma2, **dict(options, spin=spin))
     return [pre, register(X, Z, Phi, lam, pre.similarity, pre.sigma2, **options)]
-
-
-def _on_the_contour(X: np.ndarray, contour: np.ndarray, Phi: np.ndarray, lam: np.ndarray,
-                    start: Similarity, options: dict) -> list[Registration]:
-    """A contour's fourth path, the similarity-first path run against the whole contour (its
-    vertices and the points between them) instead of the vertices: the similarity alone from
-    ``start`` at CPD's sigma^2 there under the rotation prior (:data:`SPIN_PRIOR`), then the modes
-    released with the rotation held (:data:`ONWARD_SPIN`); ``options`` those of the
-    continuations (the contour's normals).  Returned as [similarity only, released]."""
-    sigma2 = spread_variance(start.apply(X), contour)
-    pre = register(X, contour, Phi[:, :, :0], lam[:0], start, sigma2,
-                   **dict(options, spin=SPIN_PRIOR))
-    return [pre, register(X, contour, Phi, lam, pre.similarity, pre.sigma2, **options)]
 
 
 def _dominates(a: Registration, b: Registration, lam: np.ndarray) -> bool:

@@ -26,6 +26,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "python"))
 
 import modalmorph as mm  # noqa: E402
+from modalmorph.correspond.matching import rotation_angle  # noqa: E402
 from modalmorph.geometry import fit_similarity  # noqa: E402
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
 
@@ -44,12 +45,6 @@ def slice_pairs():
                         shapes.append(shape_from_polydata(read_polydata(p), dim=2))
             if len(shapes) == 2:
                 yield f"{who} slice {i}", shapes[0], shapes[1]
-
-
-def turn_deg(source, positions: np.ndarray) -> float:
-    """|angle| (degrees) of the rotation of the similarity fitted from the source to its matches."""
-    R = fit_similarity(source.points, positions).rotation
-    return abs(float(np.degrees(np.arctan2(R[1, 0], R[0, 0]))))
 
 
 def compare(before: Path, after: Path) -> None:
@@ -82,7 +77,8 @@ def main() -> None:
                 m = mm.match(source, target, element=element)
                 seconds = time.process_time() - t0
                 key = f"{label} {direction} {element}"
-                turns[key] = turn_deg(source, np.asarray(m.positions))
+                turns[key] = rotation_angle(fit_similarity(source.points,
+                                                           np.asarray(m.positions)).rotation)
                 print(f"| {label} | {direction} | {element} | {turns[key]:.1f} | {seconds:.2f} |",
                       flush=True)
     values = np.array(list(turns.values()))

@@ -8,7 +8,7 @@ from scipy.spatial.transform import Rotation
 
 import modalmorph as mm
 from modalmorph.shape import Shape
-from transition_quality import BOUNDS, diagonal, failures, quality
+from transition_quality import BOUNDS, diagonal, failures, flipped_triangles, quality
 
 PAPER = (0.005, 0.03)
 CONFIGS = [dict(element=e, scale=s, damping=z) for e in ("sclaroff", "axial")
@@ -39,6 +39,23 @@ def _options(config, S):
     if opts["scale"] == "reduced" and opts["element"] == "sclaroff":
         opts["nodes"] = max(10, S.n // 3)
     return opts
+
+
+def test_the_fold_measure_ignores_a_turn_of_the_whole_surface(surface_pair):
+    """The tests' own fold count: a frame turned as a whole by 150 degrees folds nothing (compared
+    unturned, most normals would face away), and a vertex pushed across its triangle's opposite
+    edge folds the same triangles turned or not."""
+    S = surface_pair.source
+    turn = Rotation.from_rotvec([0.0, 150.0, 0.0], degrees=True)
+    assert flipped_triangles(S, turn.apply(S.points) + 2.0) == 0
+    a, b = (int(v) for v in S.polys[0] if v != S.polys[0][0])
+    dented = S.points.copy()
+    # The first triangle's first vertex mirrored through its opposite edge's midpoint: that
+    # triangle's normal is exactly reversed.
+    dented[S.polys[0][0]] = S.points[a] + S.points[b] - S.points[S.polys[0][0]]
+    folded = flipped_triangles(S, dented)
+    assert folded >= 1
+    assert flipped_triangles(S, turn.apply(dented) + 2.0) == folded
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda c: f"{c['element']}-{c['scale']}-{c['damping'][0]}")

@@ -5,11 +5,13 @@ positions; overshoot: how far past its last position a vertex goes along that se
 distances: the last frame's vertices to the target's cells (polyline segments in 2D, exact; in 3D
 the target's vertices, an upper bound of the distance to its triangles).  All over the target's
 bounding-box diagonal.  Folds: 2D crossings of non-adjacent segments and 3D triangles whose normal
-turned by more than 90 degrees from the source's, the largest count over the frames.
+turned by more than 90 degrees from the source's turned with the frame (the rotation that best
+aligns the source's vertices with the frame's), the largest count over the frames.
 """
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from modalmorph.cells import closest_points
 
@@ -53,11 +55,15 @@ def self_intersections(points: np.ndarray, lines) -> int:
 
 
 def flipped_triangles(source, frame: np.ndarray) -> int:
-    """Triangles of a 3D surface whose normal turned by more than 90 degrees from the source's."""
+    """Triangles of a 3D surface whose normal turned by more than 90 degrees from the source's
+    turned by the frame's rotation: a frame turned as a whole (up to 180 degrees) folds nothing."""
     tri = np.asarray([p for p in source.polys if len(p) == 3])
     def normals(x):
         return np.cross(x[tri[:, 1]] - x[tri[:, 0]], x[tri[:, 2]] - x[tri[:, 0]])
-    return int(np.count_nonzero(np.sum(normals(source.points) * normals(frame), axis=1) < 0))
+    turn, _ = Rotation.align_vectors(frame - frame.mean(axis=0),
+                                     source.points - source.points.mean(axis=0))
+    turned = turn.apply(normals(source.points))
+    return int(np.count_nonzero(np.sum(turned * normals(frame), axis=1) < 0))
 
 
 def quality(morph, source, target) -> dict:

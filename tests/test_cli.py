@@ -1,4 +1,5 @@
 """The modalmorph command: match, morph and demo write what the README promises; bad input exits 2."""
+import io
 import json
 import os
 import subprocess
@@ -189,3 +190,50 @@ def test_sequence_writes_one_collection_through_the_keyframes(tmp_path):
     end = read_polydata(tmp_path / sets[8].get("file")).GetFieldData()          # time 2: ends segment 1
     assert end.GetArray("Segment").GetValue(0) == 1 and end.GetArray("Keyframe").GetValue(0) == 2
     assert shape_from_polydata(read_polydata(tmp_path / sets[2].get("file"))).n == keys[0].n
+
+
+class _Stream(io.StringIO):
+    """A text stream that says whether it is a terminal."""
+
+    def __init__(self, tty: bool) -> None:
+        super().__init__()
+        self.tty = tty
+
+    def isatty(self) -> bool:
+        return self.tty
+
+
+def test_progress_in_a_log_is_one_plain_line_per_stage():
+    from modalmorph.frontends.cli import ProgressBar
+    log = _Stream(tty=False)
+    bar = ProgressBar(stream=log)
+    for fraction, stage in ((0.0, "source modes"), (0.2, "source modes"), (0.5, "matching"), (1.0, "done")):
+        bar(fraction, stage)
+    bar.end_line()
+    assert log.getvalue() == ("modalmorph:   0% source modes\nmodalmorph:  50% matching\n"
+                              "modalmorph: 100% done\n")
+
+
+def test_progress_on_a_terminal_is_redrawn_in_place_and_its_line_ended_before_an_error():
+    from modalmorph.frontends.cli import ProgressBar
+    term = _Stream(tty=True)
+    bar = ProgressBar(stream=term, width=4)
+    bar(0.5, "matching")
+    assert term.getvalue() == "\r[##  ]  50% matching            "
+    bar.end_line()
+    bar.end_line()                                       # only one line end
+    assert term.getvalue().endswith("matching            \n")
+    bar(1.0, "done")
+    assert term.getvalue().endswith("\r[####] 100% done                \n")
+    assert ProgressBar(quiet=True, stream=term)(0.5, "x") is None and term.getvalue().count("\n") == 2
+
+
+def test_a_failed_command_in_a_log_prints_its_stages_and_one_error_line(tmp_path, files):
+    env = dict(os.environ, PYTHONPATH=str(Path(modalmorph.__file__).parents[1]))
+    proc = subprocess.run([sys.executable, "-m", "modalmorph.frontends.cli", "morph", *map(str, files), "-o",
+                           str(tmp_path / "x.pvd"), "--k", "-2"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 2
+    assert "\r" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert lines[-1].startswith("modalmorph: error: ") and "k must" in lines[-1]
+    assert all(line.startswith("modalmorph: ") for line in lines)

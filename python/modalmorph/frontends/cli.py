@@ -62,20 +62,40 @@ def engine_kwargs(args: argparse.Namespace) -> dict:
 
 
 class ProgressBar:
-    """A one-line text progress bar on stderr (silent when ``quiet``)."""
+    """Progress on stderr (silent when ``quiet``): on a terminal a one-line bar redrawn in place;
+    otherwise (a log file, a pipe, a CI job) one plain line per stage, without the carriage
+    returns that would pile every redraw onto one line of the log."""
 
-    def __init__(self, quiet: bool = False, width: int = 30) -> None:
+    def __init__(self, quiet: bool = False, width: int = 30, stream: typing.Optional[typing.TextIO] = None) -> None:
         self.quiet, self.width = quiet, width
+        self.stream = sys.stderr if stream is None else stream
+        isatty = getattr(self.stream, "isatty", None)
+        self.redraw = bool(isatty()) if callable(isatty) else False
+        self.stage: typing.Optional[str] = None
+        self.open = False                        # a bar is drawn and its line not ended yet
 
     def __call__(self, fraction: float, message: str) -> None:
         if self.quiet:
             return
+        if not self.redraw:
+            if message != self.stage:
+                self.stage = message
+                self.stream.write(f"modalmorph: {100 * fraction:3.0f}% {message}\n")
+                self.stream.flush()
+            return
         filled = int(round(self.width * min(max(fraction, 0.0), 1.0)))
         line = f"\r[{'#' * filled}{' ' * (self.width - filled)}] {100 * fraction:3.0f}% {message:<20}"
-        sys.stderr.write(line)
-        if fraction >= 1.0:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
+        self.stream.write(line)
+        self.open = fraction < 1.0
+        if not self.open:
+            self.stream.write("\n")
+        self.stream.flush()
+
+    def end_line(self) -> None:
+        """End the bar's line if one is drawn, so that a message can follow on its own line."""
+        if self.open:
+            self.stream.write("\n")
+            self.open = False
 
 
 class ArgumentParser(argparse.ArgumentParser):
@@ -101,8 +121,9 @@ def _interrupted(signum: int, frame) -> None:
     raise Interrupted(signum)
 
 
-def _error(message: str, quiet: bool) -> int:
-    sys.stderr.write(("\n" if not quiet else "") + f"modalmorph: error: {' '.join(message.split())}\n")
+def _error(message: str, progress: ProgressBar) -> int:
+    progress.end_line()
+    sys.stderr.write(f"modalmorph: error: {' '.join(message.split())}\n")
     return 2
 
 
@@ -185,19 +206,19 @@ def _run(argv: list[str] | None) -> int:
         else:
             commands.run_demo(args.output, engine_kwargs(args), progress)
     except ModalMorphError as exc:
-        return _error(str(exc), args.quiet)
+        return _error(str(exc), progress)
     except ImportError as exc:
-        return _error(f"{exc}; install the extras: pip install 'modalmorph[demo]'", args.quiet)
+        return _error(f"{exc}; install the extras: pip install 'modalmorph[demo]'", progress)
     except OSError as exc:
         where = f"{exc.filename}: " if exc.filename else ""
-        return _error(f"{where}{exc.strerror or exc}", args.quiet)
+        return _error(f"{where}{exc.strerror or exc}", progress)
     except MemoryError:
-        return _error("out of memory; try --scale reduced or fewer --nodes", args.quiet)
+        return _error("out of memory; try --scale reduced or fewer --nodes", progress)
     except KeyboardInterrupt:
-        _error("interrupted (SIGINT); the previous outputs are unchanged", args.quiet)
+        _error("interrupted (SIGINT); the previous outputs are unchanged", progress)
         return 128 + signal.SIGINT
     except Interrupted as exc:
-        _error(f"interrupted ({exc}); the previous outputs are unchanged", args.quiet)
+        _error(f"interrupted ({exc}); the previous outputs are unchanged", progress)
         return 128 + exc.signum
     finally:
         for s, handler in handlers.items():

@@ -1,5 +1,7 @@
 """Bar (axial) elements: zero-energy modes, symmetry, definiteness, sparse vs dense solver."""
 import numpy as np
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
 import pytest
 from scipy.sparse import coo_matrix
 from scipy.spatial import Delaunay
@@ -237,3 +239,63 @@ def test_modal_energy_equals_the_nodal_energy(contour_pair):
     u = x @ modes.matrix().T
     np.testing.assert_allclose(modal_energy(modes.values, x, MAT.E), stiffness_energy(K, u, MAT.E),
                                rtol=1e-8)
+
+
+def _turned(points: np.ndarray, degrees: float, shift=(0.0, 0.0), scale: float = 1.0) -> np.ndarray:
+    a = np.radians(degrees)
+    return scale * points @ np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]).T + np.asarray(shift)
+
+
+def _edge_set(points: np.ndarray) -> set:
+    return set(map(tuple, delaunay_edges(points).tolist()))
+
+
+def _pixel_contour() -> np.ndarray:
+    """A limacon traced on a unit pixel grid, as a segmentation's contour is: runs of collinear
+    points and cocircular quadruples everywhere."""
+    t = np.linspace(0.0, 2.0 * np.pi, 120, endpoint=False)
+    r = 20.0 + 6.0 * np.cos(t)
+    P = np.round(np.column_stack([r * np.cos(t), 0.8 * r * np.sin(t)]))
+    _, first = np.unique(P, axis=0, return_index=True)
+    return P[np.sort(first)]
+
+
+def test_a_pixel_contour_truss_does_not_depend_on_its_pose():
+    """qhull ties collinear and cocircular points by the coordinates' rounding: turned 40 degrees,
+    this contour's triangulation differs in several edges; the Delaunay graph does not."""
+    P = _pixel_contour()
+    raw = set(map(tuple, unique_edges(np.concatenate(
+        [s[:, [a, b]] for s in [Delaunay(_turned(P, 40.0, (37.0, 74.0))).simplices]
+         for a, b in ((0, 1), (1, 2), (0, 2))])).tolist()))
+    base = _edge_set(P)
+    assert raw != set(map(tuple, unique_edges(np.concatenate(
+        [s[:, [a, b]] for s in [Delaunay(P).simplices] for a, b in ((0, 1), (1, 2), (0, 2))])).tolist()))
+    for degrees, shift, scale in ((40.0, (37.0, 74.0), 1.0), (123.0, (0.0, 0.0), 1.0),
+                                  (0.0, (0.0, 0.0), 1000.0), (271.0, (-5.5, 2.25), 1e-3)):
+        assert _edge_set(_turned(P, degrees, shift, scale)) == base, (degrees, scale)
+    assert _zero_modes(P, delaunay_edges(P)) == 3
+
+
+def test_collinear_hull_points_are_not_bridged_and_cocircular_cells_get_both_diagonals():
+    # Three collinear points on the bottom of the hull: no bar from end to end over the middle.
+    P = np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0], [1.0, 1.5]])
+    assert _edge_set(P) == {(0, 1), (1, 2), (0, 3), (1, 3), (2, 3)}
+    # A square's corners are cocircular: both diagonals are Delaunay edges.
+    Q = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    assert _edge_set(Q) == {(0, 1), (1, 2), (2, 3), (0, 3), (0, 2), (1, 3)}
+    # Points in general position: the triangulation's own edges.
+    R = np.random.default_rng(4).random((30, 2))
+    simplices = Delaunay(R).simplices
+    assert _edge_set(R) == set(map(tuple, unique_edges(np.concatenate(
+        [simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [0, 2]]])).tolist()))
+
+
+@settings(max_examples=60, deadline=None)
+@given(cells=st.sets(st.tuples(st.integers(0, 9), st.integers(0, 9)), min_size=5, max_size=40),
+       degrees=st.floats(0.0, 360.0), scale=st.sampled_from([1e-3, 0.37, 1.0, 25.0, 1e3]),
+       shift=st.tuples(st.floats(-100.0, 100.0), st.floats(-100.0, 100.0)))
+def test_grid_points_get_one_delaunay_graph_in_every_pose(cells, degrees, scale, shift):
+    P = np.array(sorted(cells), dtype=np.float64)
+    centred = P - P.mean(axis=0)
+    assume(np.linalg.matrix_rank(centred, tol=1e-9) == 2)          # not all on one line
+    assert _edge_set(_turned(P, degrees, shift, scale)) == _edge_set(P)

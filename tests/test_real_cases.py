@@ -76,3 +76,20 @@ def test_score_counts_right_matches_within_the_tolerance():
     s = c.score(off)
     assert s["matched"] == pytest.approx(0.75)
     assert s["precision"] == pytest.approx(1 / 3)
+
+
+def test_bar_correspondence_on_a_traced_contour_does_not_depend_on_its_pose():
+    """A segmented slice's contour lies on the image's pixel grid; turned or scaled, its bars (the
+    Delaunay graph) and so its match stay the same (qhull's own triangulation changed 12 of 146
+    edges here, and the matched positions by 3.5e-4 of the diagonal)."""
+    import modalmorph as mm
+    from modalmorph.shape import Shape
+    c = C.case("sunnybrook-hf-s7")
+    S, T = c.source, c.target
+    base = mm.match(S, T, element="axial")
+    a = np.radians(40.0)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    for move in (lambda x: x @ R.T + [37.0, 74.0], lambda x: 1000.0 * x):
+        moved = mm.match(Shape(move(S.points), S.lines), Shape(move(T.points), T.lines), element="axial")
+        np.testing.assert_allclose(moved.positions, move(base.positions),
+                                   atol=1e-9 * float(np.linalg.norm(np.ptp(move(T.points), axis=0))))

@@ -39,13 +39,27 @@ def test_farthest_point_sample_is_spread_and_unique():
 
 
 def _farthest_point_sample_full(pts, m):
-    """Reference: every point's distance to the sample updated at every pick, O(n m)."""
-    picked = [int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))]
+    """Reference: every point's distance to the sample updated at every pick, O(n m); a tie
+    (within 1e-9 of the largest) goes to the lowest index."""
+    def farthest(d2):
+        return int(np.flatnonzero(d2 >= (1.0 - 1e-9) * d2.max())[0])
+    picked = [farthest(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1))]
     d2 = np.sum((pts - pts[picked[0]]) ** 2, axis=1)
     for _ in range(1, m):
-        picked.append(int(np.argmax(d2)))
+        picked.append(farthest(d2))
         np.minimum(d2, np.sum((pts - pts[picked[-1]]) ** 2, axis=1), out=d2)
     return np.array(picked)
+
+
+def test_farthest_point_sample_of_grid_points_does_not_depend_on_their_pose():
+    """Points on a pixel grid tie exactly; turned, shifted or scaled, the ties are broken by the
+    rounding unless they are taken as ties (without: the first or the fifth pick already differs)."""
+    grid = np.column_stack(np.unravel_index(np.arange(900), (30, 30))).astype(np.float64)
+    a = np.radians(40.0)
+    turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    base = farthest_point_sample(grid, 200)
+    for moved in (grid @ turn.T + [3.7, -1.2], 1e-3 * grid, grid @ turn.T * 250.0):
+        assert np.array_equal(farthest_point_sample(moved, 200), base)
 
 
 @pytest.mark.parametrize("cloud, m", [("normal-3d", 300), ("uniform-2d", 500), ("grid-2d", 400),

@@ -46,6 +46,8 @@ BARS = ("test_axial.py::test_row_assembly_equals_coo_assembly_bit_for_bit",
         "test_axial.py::test_matrices_symmetric_semidefinite_and_mass_conserved",
         "test_axial.py::test_rigid_fields_are_the_truss_null_space_and_its_rigid_modes")
 INTERPOLATION = ("test_scale.py::test_interpolation_reproduces_the_modes_at_the_nodes",)
+DELAUNAY = ("test_axial.py::test_a_pixel_contour_truss_does_not_depend_on_its_pose",
+            "test_axial.py::test_collinear_hull_points_are_not_bridged_and_cocircular_cells_get_both_diagonals")
 
 MUTANTS = (
     # fem/gaussian.py: the closed forms
@@ -95,7 +97,15 @@ MUTANTS = (
     Mutant("consistent-mass-off-diagonal", "fem/axial.py",
            "weighted = np.concatenate([2.0 * bar_mass / 6.0, bar_mass / 6.0])",
            "weighted = np.concatenate([2.0 * bar_mass / 6.0, bar_mass / 5.0])", BARS),
+    Mutant("delaunay-cocircular-ties-ignored", "fem/axial.py",
+           "tied = gap <= DEGENERATE_RTOL * radius[t]", "tied = gap < 0.0", DELAUNAY),
+    Mutant("delaunay-flat-triangles-kept", "fem/axial.py",
+           "flat = np.abs(cross) <= DEGENERATE_RTOL * longest", "flat = np.abs(cross) < 0.0", DELAUNAY),
     # fem/reduced.py
+    Mutant("farthest-point-ties-by-rounding", "fem/reduced.py",
+           "np.greater_equal(d2, (1.0 - TIE_RTOL) * float(d2.max()), out=near)",
+           "np.greater_equal(d2, float(d2.max()), out=near)",
+           ("test_scale.py::test_farthest_point_sample_of_grid_points_does_not_depend_on_their_pose",)),
     Mutant("interpolation-width", "fem/reduced.py",
            "scale = -1.0 / (2.0 * sigma * sigma)", "scale = -1.0 / (2.1 * sigma * sigma)", INTERPOLATION),
     Mutant("interpolation-rigid-part-sign", "fem/reduced.py",

@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse import csr_matrix, diags
+from scipy.sparse import coo_matrix, csr_matrix, diags
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import Delaunay
 
 from ..errors import ModalMorphError
@@ -14,16 +15,89 @@ from ..shape import Shape, unique_edges
 BAR_AREA = 1.0
 
 
+#: Relative tolerance below which a Delaunay triangle counts as flat (its doubled area over its
+#: longest edge squared) and a neighbour's far vertex as on its circumcircle (the distance from the
+#: circle over the radius).  Ties of rounding size: a contour traced on a pixel grid has exactly
+#: collinear and cocircular points, and once it is turned or scaled qhull breaks those ties by the
+#: rounding of the coordinates (an embedded Sunnybrook slice turned 40 degrees: 12 of 146 edges
+#: differ, 28 of 389 on another); 1e-9 is far above that rounding and far below any real shape's.
+DEGENERATE_RTOL = 1e-9
+
+
 def delaunay_edges(points: np.ndarray) -> np.ndarray:
-    """Unique edges (m, 2) of the Delaunay triangulation (2D) or tetrahedralisation (3D)."""
+    """Unique edges (m, 2) of the Delaunay graph (2D) or of the Delaunay tetrahedralisation (3D).
+
+    In 2D the graph does not depend on how degenerate points are tied (:func:`_tie_free_edges`),
+    so a contour's truss is the same however the contour is turned, moved or scaled.
+    """
     try:
-        simplices = Delaunay(points).simplices
+        tri = Delaunay(points)
     except Exception as exc:  # scipy raises QhullError, whose import path changed across versions
         raise ModalMorphError(f"Delaunay triangulation failed on these points ({exc}); "
                               "check for duplicate or degenerate points") from None
+    simplices = tri.simplices
+    if points.shape[1] == 2:
+        return _tie_free_edges(np.asarray(points, dtype=np.float64), simplices, tri.neighbors)
     k = simplices.shape[1]
     pairs = np.concatenate([simplices[:, [a, b]] for a in range(k) for b in range(a + 1, k)])
     return unique_edges(pairs)
+
+
+def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
+    """The 2D Delaunay graph from one Delaunay triangulation (qhull's ``simplices`` and
+    ``neighbors``): the pairs of points that some circle through both has no point inside.
+
+    Where points are in general position that is the triangulation's edges.  Its ties are made
+    explicit (within :data:`DEGENERATE_RTOL`): a flat triangle, three collinear points on the hull,
+    adds nothing (its long edge has the middle point on it), and triangles whose neighbour's far
+    vertex lies on their circumcircle are merged into one cyclic polygon, all of whose diagonals
+    are Delaunay edges (qhull keeps one of them).  Should every triangle at some point be flat, the
+    triangulation's own edges are returned.
+    """
+    corners = points[triangles]                                      # (t, 3, 2)
+    b, c = corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]
+    cross = b[:, 0] * c[:, 1] - b[:, 1] * c[:, 0]
+    sides = np.stack([b, c, corners[:, 2] - corners[:, 1]], axis=1)
+    longest = np.max(np.sum(sides * sides, axis=2), axis=1)
+    flat = np.abs(cross) <= DEGENERATE_RTOL * longest
+    # Circumcentres from the first corner, u = (|b|^2 c_perp - |c|^2 b_perp) / (2 b x c).
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bb, cc = np.sum(b * b, axis=1), np.sum(c * c, axis=1)
+        u = np.stack([c[:, 1] * bb - b[:, 1] * cc, b[:, 0] * cc - c[:, 0] * bb], axis=1) / (2.0 * cross[:, None])
+    radius = np.sqrt(np.sum(u * u, axis=1))
+    centre = corners[:, 0] + u
+    t, k = np.nonzero(neighbours >= 0)
+    other = neighbours[t, k]
+    keep = (t < other) & ~flat[t] & ~flat[other]
+    t, other = t[keep], other[keep]
+    far = _far_vertices(triangles[other], triangles[t])
+    gap = np.abs(np.sqrt(np.sum((points[far] - centre[t]) ** 2, axis=1)) - radius[t])
+    tied = gap <= DEGENERATE_RTOL * radius[t]
+    live = np.flatnonzero(~flat)
+    own = unique_edges(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [0, 2]]]))
+    graph = coo_matrix((np.ones(np.count_nonzero(tied)), (t[tied], other[tied])),
+                       shape=(len(triangles), len(triangles)))
+    _, cell = connected_components(graph, directed=False)
+    alone = np.bincount(cell[live], minlength=len(triangles))[cell[live]] == 1
+    single = triangles[live[alone]]
+    pairs = [single[:, [0, 1]], single[:, [1, 2]], single[:, [0, 2]]]
+    # A cell of several triangles: every pair of its corners.
+    merged = np.unique(np.column_stack([cell[live[~alone]].repeat(3), triangles[live[~alone]].ravel()]),
+                       axis=0)
+    for group in np.split(merged[:, 1], np.flatnonzero(np.diff(merged[:, 0])) + 1) if len(merged) else []:
+        i, j = np.triu_indices(len(group), 1)
+        pairs.append(np.column_stack([group[i], group[j]]))
+    edges = unique_edges(np.concatenate(pairs)) if live.size else own
+    if np.unique(edges).size < np.unique(triangles).size:       # a point left only on flat ones
+        return own
+    return edges
+
+
+def _far_vertices(theirs: np.ndarray, mine: np.ndarray) -> np.ndarray:
+    """For each row, the corner of ``theirs`` (p, 3) that is not among the corners of ``mine``
+    (p, 3): the vertex of a neighbouring triangle opposite the edge the two share."""
+    shared = (theirs[:, :, None] == mine[:, None, :]).any(axis=2)
+    return theirs[np.arange(len(theirs)), np.argmin(shared, axis=1)]
 
 
 def hinge_edges(triangles: np.ndarray) -> np.ndarray:

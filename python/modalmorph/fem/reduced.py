@@ -26,7 +26,8 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     """Indices (m,) of a farthest-point sample of ``points`` (n, dim), in pick order.
 
     Starts at the point farthest from the centroid (deterministic) and adds, one at a time, the
-    point farthest from those picked.  The sample is nearly uniform in space (a Poisson-disk-like
+    point farthest from those picked; ties (:data:`TIE_RTOL`) go to the lowest index, so the
+    sample of a turned, moved or scaled shape is the same.  The sample is nearly uniform in space (a Poisson-disk-like
     set whose spacing is about the largest gap).
 
     Every pick updates every point's squared distance to the sample, coordinate by coordinate on
@@ -40,13 +41,14 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     n = pts.shape[0]
     m = int(min(max(m, 1), n))
     picked = np.empty(m, dtype=np.int64)
-    first = int(np.argmax(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1)))
+    first = _farthest(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1), np.empty(n, dtype=bool))
     picked[0] = first
     d2 = np.sum((pts - pts[first]) ** 2, axis=1)
     columns = np.ascontiguousarray(pts.T)
     new, term = np.empty(n), np.empty(n)
+    near = np.empty(n, dtype=bool)
     for i in range(1, m):
-        nxt = int(np.argmax(d2))
+        nxt = _farthest(d2, near)
         picked[i] = nxt
         p = pts[nxt]
         np.subtract(columns[0], p[0], out=new)
@@ -57,6 +59,20 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
             np.add(new, term, out=new)
         np.minimum(d2, new, out=d2)
     return picked
+
+
+#: Relative tolerance of a tie between farthest points (:func:`farthest_point_sample`): squared
+#: distances within it of the largest count as equal, and the lowest index among them is picked.
+#: A shape traced on a pixel grid has exact ties, which the rounding of turned or scaled
+#: coordinates would otherwise break one way or the other.
+TIE_RTOL = 1e-9
+
+
+def _farthest(d2: np.ndarray, near: np.ndarray) -> int:
+    """Index of the largest of ``d2`` (n,), the lowest among those within :data:`TIE_RTOL` of it
+    (``near``: an (n,) bool work array, overwritten)."""
+    np.greater_equal(d2, (1.0 - TIE_RTOL) * float(d2.max()), out=near)
+    return int(np.argmax(near))
 
 
 def interpolate(points: np.ndarray, nodes: np.ndarray, sigma: float,

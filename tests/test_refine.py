@@ -127,6 +127,27 @@ def test_vertex_normals_are_unsigned_and_normal_to_the_shape():
     assert vertex_normals(Shape(P)) is None
 
 
+def test_contour_normals_turn_with_a_traced_contour():
+    """A staircase traced on the pixel grid: its corners join two unit segments at a right angle,
+    where the segments' tensor is isotropic (its eigenvector followed the rounding, up to 88
+    degrees off on a real slice).  There the normal is the chord's between the two neighbours (the
+    corner's diagonal), on a straight run the run's: the same normals, turned, for the contour
+    turned."""
+    from modalmorph.correspond.normals import vertex_normals
+    steps = [(0, 0), (1, 0), (1, 1), (2, 1), (2, 2), (3, 2), (4, 2), (4, 3), (4, 4), (3, 4), (2, 4),
+             (1, 4), (0, 4), (0, 3), (0, 2), (0, 1)]
+    P = np.array(steps, dtype=np.float64)
+    loop = list(range(len(P))) + [0]
+    n = vertex_normals(Shape(P, lines=[loop]))
+    np.testing.assert_allclose(np.abs(n[1]), [np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
+    np.testing.assert_allclose(np.abs(n[10]), [0.0, 1.0], atol=1e-12)
+    for degrees in (40.0, 123.0):
+        a = np.radians(degrees)
+        turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        turned = vertex_normals(Shape(3.0 * P @ turn.T + 5.0, lines=[loop]))
+        np.testing.assert_allclose(np.abs(np.sum(turned * (n @ turn.T), axis=1)), 1.0, atol=1e-12)
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), corners=st.integers(2, 3), cells=st.integers(1, 40))
 def test_vertex_normal_tensor_sums_are_add_at_bit_for_bit(seed, corners, cells):

@@ -1,7 +1,9 @@
 """Unsigned vertex normals of a contour or surface, for the registration's E-step.
 
 A vertex's normal is the principal eigenvector of sum_c a_c n_c n_c^T over its cells c (segments
-in 2D, triangles in 3D; a_c the cell's length or area, n_c its unit normal).  The sign is
+in 2D, triangles in 3D; a_c the cell's length or area, n_c its unit normal); on a contour, where
+that tensor is isotropic (two segments of one length at a right angle, as at the corners of a
+contour traced on a pixel grid), the normal of the chord between the vertex's two neighbours.  The sign is
 arbitrary: the E-step compares normals by |n_y . n_z|, so meshes whose cells are not consistently
 oriented (common after decimation or from a point list turned into a polyline) need no
 re-orientation.  numpy's batched ``eigh`` does the per-vertex 2x2 / 3x3 eigenproblems.
@@ -46,7 +48,47 @@ def vertex_normals(shape: Shape) -> Optional[np.ndarray]:
     tensor = _corner_sums(cells, outer.reshape(-1, dim * dim), points.shape[0]).reshape(-1, dim, dim)
     if np.any(np.trace(tensor, axis1=1, axis2=2) <= 0.0):
         return None
-    return np.linalg.eigh(tensor)[1][:, :, -1]
+    w, V = np.linalg.eigh(tensor)
+    normals = V[:, :, -1]
+    if dim == 2:
+        # Where the segments' tensor has no principal direction (its two eigenvalues equal to
+        # rounding), the chord's normal.
+        flat = w[:, 1] - w[:, 0] <= ISOTROPIC_RTOL * w[:, 1]
+        if flat.any():
+            _chord_normals(points, cells, normals, flat)
+    return normals
+
+
+#: Relative gap (lambda_max - lambda_min) / lambda_max of a contour vertex's segment tensor at or
+#: below which it counts as isotropic and the vertex takes its chord's normal
+#: (:func:`_chord_normals`): equal to rounding where two segments of one length meet at a right
+#: angle; a real gap, however small, keeps the tensor's eigenvector, which then turns with the
+#: contour.
+ISOTROPIC_RTOL = 1e-9
+
+
+def _chord_normals(points: np.ndarray, segments: np.ndarray, normals: np.ndarray,
+                   which: np.ndarray) -> None:
+    """The normal of each vertex in ``which`` ((n,) bool) that has two segments: perpendicular to
+    the chord between its two neighbours (in place in ``normals`` (n, 2); the others keep theirs).
+
+    The segments' tensor has no principal direction where two segments of one length meet at a
+    right angle, the corners of a contour traced on a pixel grid, and there its eigenvector is
+    whatever the rounding makes it: the same contour turned got other normals (on an embedded
+    Sunnybrook slice the two differed by up to 88 degrees) and so another registration.  The chord
+    is the length-weighted sum of the two segments' tangents: the bisector of the corner, which
+    the tensor's eigenvector approaches as the corner's two segments tend to one length.
+    """
+    n = points.shape[0]
+    ends = np.concatenate([segments, segments[:, ::-1]])               # (vertex, neighbour) rows
+    degree = np.bincount(ends[:, 0], minlength=n)
+    ends = ends[np.argsort(ends[:, 0], kind="stable")]
+    two = np.flatnonzero((degree == 2) & which)
+    first = np.concatenate([[0], np.cumsum(degree)[:-1]])[two]
+    chord = points[ends[first + 1, 1]] - points[ends[first, 1]]
+    length = np.linalg.norm(chord, axis=1)
+    ok = length > 0
+    normals[two[ok]] = np.column_stack([-chord[ok, 1], chord[ok, 0]]) / length[ok, None]
 
 
 def _corner_sums(cells: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:

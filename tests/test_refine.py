@@ -184,7 +184,7 @@ def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
 def test_real_slices_keep_their_scanner_orientation(element):
     """Sunnybrook HF (CC0, embedded) ED -> ES slices 1 and 4 at full resolution, one scanner
     frame: the matched positions' rotation stays small, in the image's own pose and turned with
-    it.  Sclaroff's element: the similarity-first path alone turned them by 40 and 29 degrees
+    it, where the correspondence is the same.  Sclaroff's element: the similarity-first path alone turned them by 40 and 29 degrees
     before its rotation prior (now 5-6 and 13 in every pose).  Bars: their uninformative modal
     matches (objective 0.98) turned them by 48 and 19 degrees as the registration's start; from
     the given orientation 18 and 7; now from Sclaroff's element's modal matches (objectives 0.26
@@ -205,6 +205,7 @@ def test_real_slices_keep_their_scanner_orientation(element):
         for phase in ("ED", "ES"):
             with resources.as_file(base / f"slice{i:02d}_{phase}.vtp") as p:
                 shapes.append(shape_from_polydata(read_polydata(p), dim=2))
+        positions = []
         for pose in (np.eye(2), turn):
             posed = [Shape(s.points @ pose.T, s.lines) for s in shapes]
             m = mm.match(*posed, element=element)
@@ -213,6 +214,11 @@ def test_real_slices_keep_their_scanner_orientation(element):
             assert m.info["refine"]["start"] == ("modal matches" if element == "sclaroff" else
                                                  "modal matches, of Sclaroff's element (the bars' "
                                                  "are uninformative)")
+            positions.append(m.positions @ pose)
+        # The same correspondence in both poses (the traced contours' normals and bars turned with
+        # them: before, slice 1's matches moved by 2 % of the diagonal).
+        diagonal = float(np.linalg.norm(np.ptp(shapes[1].points, axis=0)))
+        np.testing.assert_allclose(positions[1], positions[0], atol=1e-6 * diagonal)
 
 
 def test_segment_points_lie_on_the_segments_with_their_normals():

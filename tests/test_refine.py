@@ -184,7 +184,8 @@ def test_rotation_prior_moves_the_fit_from_the_data_towards_the_prior(dim):
 def test_real_slices_keep_their_scanner_orientation(element):
     """Sunnybrook HF (CC0, embedded) ED -> ES slices 1 and 4 at full resolution, one scanner
     frame: the matched positions' rotation stays small, in the image's own pose and turned with
-    it, where the correspondence is the same.  Sclaroff's element: the similarity-first path alone turned them by 40 and 29 degrees
+    it, where the correspondence is the same.  Sclaroff's element: the similarity-first path alone
+    turned them by 40 and 29 degrees
     before its rotation prior (now 5-6 and 13 in every pose).  Bars: their uninformative modal
     matches (objective 0.98) turned them by 48 and 19 degrees as the registration's start; from
     the given orientation 18 and 7; now from Sclaroff's element's modal matches (objectives 0.26

@@ -3,10 +3,10 @@
 A vertex's normal is the principal eigenvector of sum_c a_c n_c n_c^T over its cells c (segments
 in 2D, triangles in 3D; a_c the cell's length or area, n_c its unit normal); on a contour, where
 that tensor is isotropic (two segments of one length at a right angle, as at the corners of a
-contour traced on a pixel grid), the normal of the chord between the vertex's two neighbours.  The sign is
-arbitrary: the E-step compares normals by |n_y . n_z|, so meshes whose cells are not consistently
-oriented (common after decimation or from a point list turned into a polyline) need no
-re-orientation.  numpy's batched ``eigh`` does the per-vertex 2x2 / 3x3 eigenproblems.
+contour traced on a pixel grid), the normal of the chord between the vertex's two neighbours.
+The sign is arbitrary: the E-step compares normals by |n_y . n_z|, so meshes whose cells are not
+consistently oriented (common after decimation or from a point list turned into a polyline) need
+no re-orientation.  numpy's batched ``eigh`` does the per-vertex 2x2 / 3x3 eigenproblems.
 """
 from __future__ import annotations
 

@@ -63,7 +63,8 @@ def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.nd
     # Circumcentres from the first corner, u = (|b|^2 c_perp - |c|^2 b_perp) / (2 b x c).
     with np.errstate(divide="ignore", invalid="ignore"):
         bb, cc = np.sum(b * b, axis=1), np.sum(c * c, axis=1)
-        u = np.stack([c[:, 1] * bb - b[:, 1] * cc, b[:, 0] * cc - c[:, 0] * bb], axis=1) / (2.0 * cross[:, None])
+        u = (np.stack([c[:, 1] * bb - b[:, 1] * cc, b[:, 0] * cc - c[:, 0] * bb], axis=1)
+             / (2.0 * cross[:, None]))
     radius = np.sqrt(np.sum(u * u, axis=1))
     centre = corners[:, 0] + u
     t, k = np.nonzero(neighbours >= 0)

@@ -27,8 +27,8 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
 
     Starts at the point farthest from the centroid (deterministic) and adds, one at a time, the
     point farthest from those picked; ties (:data:`TIE_RTOL`) go to the lowest index, so the
-    sample of a turned, moved or scaled shape is the same.  The sample is nearly uniform in space (a Poisson-disk-like
-    set whose spacing is about the largest gap).
+    sample of a turned, moved or scaled shape is the same.  The sample is nearly uniform in space
+    (a Poisson-disk-like set whose spacing is about the largest gap).
 
     Every pick updates every point's squared distance to the sample, coordinate by coordinate on
     contiguous columns (the sum of the squared differences in coordinate order, as np.sum over a

@@ -66,7 +66,8 @@ class ProgressBar:
     otherwise (a log file, a pipe, a CI job) one plain line per stage, without the carriage
     returns that would pile every redraw onto one line of the log."""
 
-    def __init__(self, quiet: bool = False, width: int = 30, stream: typing.Optional[typing.TextIO] = None) -> None:
+    def __init__(self, quiet: bool = False, width: int = 30,
+                 stream: typing.Optional[typing.TextIO] = None) -> None:
         self.quiet, self.width = quiet, width
         self.stream = sys.stderr if stream is None else stream
         isatty = getattr(self.stream, "isatty", None)

@@ -1,6 +1,7 @@
 """How far the registration turns the real one-frame Sunnybrook slices (the guard of the contour rules).
 
     python bench/bench_real_turns.py [--element sclaroff|axial ...] [--json OUT.json]
+                                     [--poses DEG ...]
     python bench/bench_real_turns.py --compare BEFORE.json AFTER.json
 
 Every embedded Sunnybrook slice pair (SC-HF-I-07 and SC-N-02, the ED and ES endocardia of one
@@ -10,6 +11,11 @@ run: the turn, in degrees, of the similarity fitted to the source and its matche
 (:func:`modalmorph.geometry.fit_similarity`), and the CPU seconds.  A rule that lets a contour turn
 more freely shows here as larger turns.  ``--json`` writes the turns; ``--compare`` prints the runs
 of two such files (two commits) whose turns differ by more than a degree, and how many turned more.
+
+``--poses`` also matches every pair with both shapes turned by each of those angles (a slice is
+traced on the pixel grid, whose exact ties a turn leaves to the rounding): per run, the largest
+distance between a pose's matched positions turned back and the unturned ones, over the target's
+bounding-box diagonal.  A pose-invariant matcher gives rounding-level figures.
 """
 from __future__ import annotations
 
@@ -26,6 +32,7 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "python"))
 
 import modalmorph as mm  # noqa: E402
+from modalmorph.shape import Shape  # noqa: E402
 from modalmorph.correspond.matching import rotation_angle  # noqa: E402
 from modalmorph.geometry import fit_similarity  # noqa: E402
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
@@ -47,6 +54,17 @@ def slice_pairs():
                 yield f"{who} slice {i}", shapes[0], shapes[1]
 
 
+def _moved(source, target, element: str, positions: np.ndarray, degrees: float) -> float:
+    """Largest distance, over the target's bounding-box diagonal, between the matched positions
+    of the pair turned by ``degrees`` (turned back) and ``positions``, the unturned pair's."""
+    a = np.radians(degrees)
+    turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    m = mm.match(Shape(source.points @ turn.T, source.lines), Shape(target.points @ turn.T, target.lines),
+                 element=element)
+    diagonal = float(np.linalg.norm(np.ptp(target.points, axis=0)))
+    return float(np.max(np.linalg.norm(np.asarray(m.positions) @ turn - positions, axis=1))) / diagonal
+
+
 def compare(before: Path, after: Path) -> None:
     a, b = json.loads(before.read_text()), json.loads(after.read_text())
     more = 0
@@ -63,13 +81,16 @@ def main() -> None:
                         default=["sclaroff", "axial"])
     parser.add_argument("--json", type=Path, default=None, help="write the turns here")
     parser.add_argument("--compare", type=Path, nargs=2, metavar=("BEFORE", "AFTER"))
+    parser.add_argument("--poses", type=float, nargs="*", default=[],
+                        help="also match with both shapes turned by these angles (degrees)")
     args = parser.parse_args()
     if args.compare:
         compare(*args.compare)
         return
-    print("| slice | direction | element | turn (deg) | CPU s |")
-    print("|---|---|---|---|---|")
-    turns = {}
+    print("| slice | direction | element | turn (deg) | CPU s |"
+          + "".join(f" moved at {a:g} deg |" for a in args.poses))
+    print("|---|---|---|---|---|" + "---|" * len(args.poses))
+    turns, moved = {}, []
     for label, ed, es in slice_pairs():
         for source, target, direction in ((ed, es, "ED -> ES"), (es, ed, "ES -> ED")):
             for element in args.element:
@@ -79,11 +100,16 @@ def main() -> None:
                 key = f"{label} {direction} {element}"
                 turns[key] = rotation_angle(fit_similarity(source.points,
                                                            np.asarray(m.positions)).rotation)
-                print(f"| {label} | {direction} | {element} | {turns[key]:.1f} | {seconds:.2f} |",
-                      flush=True)
+                shifts = [_moved(source, target, element, m.positions, a) for a in args.poses]
+                moved.append(shifts)
+                print(f"| {label} | {direction} | {element} | {turns[key]:.1f} | {seconds:.2f} |"
+                      + "".join(f" {d:.1e} |" for d in shifts), flush=True)
     values = np.array(list(turns.values()))
     print(f"\n{values.size} runs: median turn {np.median(values):.1f} deg, largest "
           f"{values.max():.1f} deg")
+    if args.poses:
+        print(f"largest move of the correspondence with the pair turned: {np.max(moved):.1e} of the "
+              f"diagonal; runs moved by more than 1e-6 of it: {int(np.sum(np.max(moved, axis=1) > 1e-6))}")
     if args.json:
         args.json.write_text(json.dumps(turns, indent=1))
 

@@ -34,7 +34,7 @@ sys.path.insert(0, str(REPO / "python"))
 import modalmorph as mm  # noqa: E402
 from modalmorph.shape import Shape  # noqa: E402
 from modalmorph.correspond.matching import rotation_angle  # noqa: E402
-from modalmorph.geometry import fit_similarity  # noqa: E402
+from modalmorph.geometry import bbox_diagonal, fit_similarity  # noqa: E402
 from modalmorph.io.vtkio import read_polydata, shape_from_polydata  # noqa: E402
 
 PATIENTS = ("SC-HF-I-07", "SC-N-02")
@@ -61,8 +61,8 @@ def _moved(source, target, element: str, positions: np.ndarray, degrees: float) 
     turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     m = mm.match(Shape(source.points @ turn.T, source.lines), Shape(target.points @ turn.T, target.lines),
                  element=element)
-    diagonal = float(np.linalg.norm(np.ptp(target.points, axis=0)))
-    return float(np.max(np.linalg.norm(np.asarray(m.positions) @ turn - positions, axis=1))) / diagonal
+    moved = np.linalg.norm(np.asarray(m.positions) @ turn - positions, axis=1)
+    return float(np.max(moved)) / bbox_diagonal(target.points)
 
 
 def compare(before: Path, after: Path) -> None:

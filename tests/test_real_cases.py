@@ -83,6 +83,7 @@ def test_bar_correspondence_on_a_traced_contour_does_not_depend_on_its_pose():
     Delaunay graph) and so its match stay the same (qhull's own triangulation changed 12 of 146
     edges here, and the matched positions by 3.5e-4 of the diagonal)."""
     import modalmorph as mm
+    from modalmorph.geometry import bbox_diagonal
     from modalmorph.shape import Shape
     c = C.case("sunnybrook-hf-s7")
     S, T = c.source, c.target
@@ -92,4 +93,4 @@ def test_bar_correspondence_on_a_traced_contour_does_not_depend_on_its_pose():
     for move in (lambda x: x @ R.T + [37.0, 74.0], lambda x: 1000.0 * x):
         moved = mm.match(Shape(move(S.points), S.lines), Shape(move(T.points), T.lines), element="axial")
         np.testing.assert_allclose(moved.positions, move(base.positions),
-                                   atol=1e-9 * float(np.linalg.norm(np.ptp(move(T.points), axis=0))))
+                                   atol=1e-9 * bbox_diagonal(move(T.points)))

@@ -15,7 +15,7 @@ from scipy.spatial.transform import Rotation
 import modalmorph as mm
 from modalmorph.correspond import matching, refine, vertices
 from modalmorph.fem.modes import gaussian_modes
-from modalmorph.geometry import Similarity, fit_similarity, frame_of
+from modalmorph.geometry import Similarity, bbox_diagonal, fit_similarity, frame_of
 from modalmorph.materials import material_from
 from modalmorph.shape import Shape
 from modalmorph import synthetic
@@ -218,7 +218,7 @@ def test_real_slices_keep_their_scanner_orientation(element):
             positions.append(m.positions @ pose)
         # The same correspondence in both poses (the traced contours' normals and bars turned with
         # them: before, slice 1's matches moved by 2 % of the diagonal).
-        diagonal = float(np.linalg.norm(np.ptp(shapes[1].points, axis=0)))
+        diagonal = bbox_diagonal(shapes[1].points)
         np.testing.assert_allclose(positions[1], positions[0], atol=1e-6 * diagonal)
 
 

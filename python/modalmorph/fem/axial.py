@@ -35,12 +35,15 @@ def delaunay_edges(points: np.ndarray) -> np.ndarray:
     except Exception as exc:  # scipy raises QhullError, whose import path changed across versions
         raise ModalMorphError(f"Delaunay triangulation failed on these points ({exc}); "
                               "check for duplicate or degenerate points") from None
-    simplices = tri.simplices
     if points.shape[1] == 2:
-        return _tie_free_edges(np.asarray(points, dtype=np.float64), simplices, tri.neighbors)
+        return _tie_free_edges(np.asarray(points, dtype=np.float64), tri.simplices, tri.neighbors)
+    return _simplex_edges(tri.simplices)
+
+
+def _simplex_edges(simplices: np.ndarray) -> np.ndarray:
+    """Unique edges (m, 2) of simplices (s, k): every pair of each simplex's corners."""
     k = simplices.shape[1]
-    pairs = np.concatenate([simplices[:, [a, b]] for a in range(k) for b in range(a + 1, k)])
-    return unique_edges(pairs)
+    return unique_edges(np.concatenate([simplices[:, [a, b]] for a in range(k) for b in range(a + 1, k)]))
 
 
 def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.ndarray) -> np.ndarray:
@@ -75,20 +78,22 @@ def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.nd
     gap = np.abs(np.sqrt(np.sum((points[far] - centre[t]) ** 2, axis=1)) - radius[t])
     tied = gap <= DEGENERATE_RTOL * radius[t]
     live = np.flatnonzero(~flat)
-    own = unique_edges(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]], triangles[:, [0, 2]]]))
+    own = _simplex_edges(triangles)
+    if not live.size:
+        return own
     graph = coo_matrix((np.ones(np.count_nonzero(tied)), (t[tied], other[tied])),
                        shape=(len(triangles), len(triangles)))
     _, cell = connected_components(graph, directed=False)
     alone = np.bincount(cell[live], minlength=len(triangles))[cell[live]] == 1
-    single = triangles[live[alone]]
-    pairs = [single[:, [0, 1]], single[:, [1, 2]], single[:, [0, 2]]]
+    pairs = [_simplex_edges(triangles[live[alone]])]
     # A cell of several triangles: every pair of its corners.
     merged = np.unique(np.column_stack([cell[live[~alone]].repeat(3), triangles[live[~alone]].ravel()]),
                        axis=0)
-    for group in np.split(merged[:, 1], np.flatnonzero(np.diff(merged[:, 0])) + 1) if len(merged) else []:
-        i, j = np.triu_indices(len(group), 1)
-        pairs.append(np.column_stack([group[i], group[j]]))
-    edges = unique_edges(np.concatenate(pairs)) if live.size else own
+    if len(merged):
+        for group in np.split(merged[:, 1], np.flatnonzero(np.diff(merged[:, 0])) + 1):
+            i, j = np.triu_indices(len(group), 1)
+            pairs.append(np.column_stack([group[i], group[j]]))
+    edges = unique_edges(np.concatenate(pairs))
     if np.unique(edges).size < np.unique(triangles).size:       # a point left only on flat ones
         return own
     return edges

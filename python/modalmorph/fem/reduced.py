@@ -41,12 +41,12 @@ def farthest_point_sample(points: np.ndarray, m: int) -> np.ndarray:
     n = pts.shape[0]
     m = int(min(max(m, 1), n))
     picked = np.empty(m, dtype=np.int64)
-    first = _farthest(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1), np.empty(n, dtype=bool))
+    near = np.empty(n, dtype=bool)
+    first = _farthest(np.sum((pts - pts.mean(axis=0)) ** 2, axis=1), near)
     picked[0] = first
     d2 = np.sum((pts - pts[first]) ** 2, axis=1)
     columns = np.ascontiguousarray(pts.T)
     new, term = np.empty(n), np.empty(n)
-    near = np.empty(n, dtype=bool)
     for i in range(1, m):
         nxt = _farthest(d2, near)
         picked[i] = nxt

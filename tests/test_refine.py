@@ -192,13 +192,16 @@ def test_real_slices_keep_their_scanner_orientation(element):
     and 0.28) 21-25 and 13 in twelve poses 30 degrees apart (with qhull's own triangulation, whose
     ties on the pixel grid fell with the pose, 20-26 and 7-15).  The third contour path (no
     rotation prior), kept by sigma^2 alone, turned them by 41 and 30 (Sclaroff) and 39 and 28
-    degrees (bars); its fit needs too much deformation here to be kept (CONGRUENT_ENERGY)."""
+    degrees (bars); its fit needs too much deformation here to be kept (CONGRUENT_ENERGY).  The
+    bars' bound is the EM's own fit: run plain to convergence (5,000 iterations, no
+    extrapolation) it turns slice 1 by 28.3 degrees; its 20-26 before were slides that
+    MAX_ITERATIONS cut short, and the extrapolated EM now reaches 28.4 (slice 4: 23.2)."""
     from importlib import resources
     pytest.importorskip("vtkmodules")
     from modalmorph.io.vtkio import read_polydata, shape_from_polydata
     from modalmorph.shape import Shape
     base = resources.files("modalmorph") / "data" / "sunnybrook" / "SC-HF-I-07" / "2d"
-    bound = 20.0 if element == "sclaroff" else 27.0
+    bound = 20.0 if element == "sclaroff" else 30.0
     a = np.radians(40.0)
     turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     for i in (1, 4):
@@ -364,8 +367,8 @@ def _scaled_turn(a: float, b: float) -> np.ndarray:
 @given(rho=st.floats(0.3, 0.995), seed=st.integers(0, 2**16))
 def test_extrapolation_lands_on_the_limit_of_a_geometric_tail(rho, seed):
     """Iterates theta_k = theta* + rho^k d (the linear tail of an EM) are extrapolated onto theta*
-    (SQUAREM is exact there) when the factor is free, and only part of the way, flagged as capped,
-    when it is limited below 1 / (1 - rho)."""
+    (SQUAREM is exact there) when the factor is free, and only part of the way when it is limited
+    below 1 / (1 - rho)."""
     rng = np.random.default_rng(seed)
     X, Phi = rng.standard_normal((5, 2)), rng.standard_normal((5, 2, 3))
     star, d = rng.standard_normal(2 + 2 + 3 + 1), rng.standard_normal(2 + 2 + 3 + 1)
@@ -379,8 +382,7 @@ def test_extrapolation_lands_on_the_limit_of_a_geometric_tail(rho, seed):
         return refine._State(sim, theta[4:7], U, sim.apply(U), float(np.exp(theta[7])))
 
     history = [state(star + 0.01 * rho ** k * d) for k in range(3)]
-    jumped, capped = refine._extrapolated(history, X, Phi, np.inf)
-    assert not capped
+    jumped = refine._extrapolated(history, X, Phi, np.inf)
     want = state(star)
     assert jumped.similarity.scale == pytest.approx(want.similarity.scale, rel=1e-7)
     np.testing.assert_allclose(jumped.similarity.rotation, want.similarity.rotation, atol=1e-7)
@@ -388,8 +390,7 @@ def test_extrapolation_lands_on_the_limit_of_a_geometric_tail(rho, seed):
     np.testing.assert_allclose(jumped.positions, want.positions, atol=1e-6)
     assert jumped.sigma2 == pytest.approx(want.sigma2, rel=1e-7)
     if 1.0 / (1.0 - rho) > 2.0:
-        limited, capped = refine._extrapolated(history, X, Phi, 2.0)
-        assert capped
+        limited = refine._extrapolated(history, X, Phi, 2.0)
         # theta_0 - 2 a r + a^2 v at a = -2: 8 plain steps' worth of the way to the limit.
         np.testing.assert_allclose(refine._parameters(limited), refine._parameters(state(
             star + 0.01 * d * (1 + 4 * (rho - 1) + 4 * (rho - 1) ** 2))), atol=1e-9)
@@ -415,8 +416,37 @@ def test_accelerated_em_reaches_the_plain_ems_fit_in_fewer_iterations(element):
     spacing = np.median(np.linalg.norm(np.diff(T, axis=0), axis=1))
     assert fast.sigma2 == pytest.approx(plain.sigma2, rel=1e-4)
     assert np.max(np.linalg.norm(fast.positions - plain.positions, axis=1)) < 1e-3 * spacing
-    # Measured: 56 against 305 iterations (Sclaroff's start), 61 against 232 (bars').
+    # Measured: 105 against 305 iterations (Sclaroff's start), 95 against 232 (bars').
     assert fast.iterations < 0.5 * plain.iterations, (fast.iterations, plain.iterations)
+
+
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_a_real_slide_runs_to_convergence_not_to_the_cap(element, monkeypatch):
+    """Sunnybrook SC-N-02 slice 8 ED -> ES (CC0, embedded, full resolution): a contour sliding
+    along its target gathers speed, so a jump down the slide takes a longer step than the plain
+    iteration before it.  Kept on the step alone, its third path (the similarity without a
+    rotation prior) stopped at MAX_ITERATIONS with both elements; kept also on sigma^2, every EM
+    run of the match converges."""
+    from importlib import resources
+    pytest.importorskip("vtkmodules")
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
+    base = resources.files("modalmorph") / "data" / "sunnybrook" / "SC-N-02" / "2d"
+    shapes = []
+    for phase in ("ED", "ES"):
+        with resources.as_file(base / f"slice08_{phase}.vtp") as p:
+            shapes.append(shape_from_polydata(read_polydata(p), dim=2))
+    runs = []
+    register = refine.register
+
+    def recorded(*args, **kwargs):
+        runs.append(register(*args, **kwargs))
+        return runs[-1]
+
+    monkeypatch.setattr(refine, "register", recorded)
+    mm.match(*shapes, element=element)
+    assert len(runs) == 10
+    assert all(r.converged and r.iterations < refine.MAX_ITERATIONS for r in runs), \
+        [r.iterations for r in runs]
 
 
 def test_registration_reports_whether_its_em_converged():

@@ -111,11 +111,12 @@ TOLERANCE = 1e-4
 #: -> 17.03 and 16.44 -> 16.49 on the contours, 28.28 -> 28.29 and 26.57 -> 26.64 on the
 #: surfaces); 3e-2 cut a few more and lost 0.06-0.57 on the contours.  0 turns it off.
 ACCELERATION_ONSET = 1e-2
-#: Largest extrapolation factor |a| at first, and its growth after a capped jump was kept (its
-#: shrinking after a rejected one), as in Varadhan and Roland's scheme: a long straight tail (a
-#: contour sliding slowly along its target) is crossed in a few jumps, a bent one in small ones.
+#: Largest extrapolation factor |a|: a jump covers at most 2 |a| = 8 plain iterations of a straight
+#: tail.  Fixed: Varadhan and Roland's scheme grows it (x 4) after each kept jump it capped, and
+#: with jumps also kept on sigma^2 (see :func:`register`) the factors grew to 256 and more along a
+#: slide and blew rounding up into the path choices: Sunnybrook HF slice 1 matched in its own pose
+#: and turned 40 degrees differed by 25 % of the diagonal; with the bound fixed, by 2e-7.
 EXTRAPOLATION_LIMIT = 4.0
-EXTRAPOLATION_GROWTH = 4.0
 #: Farthest-point samples per shape of the coarse EM (exact posterior, O(m^2) per iteration), and
 #: of the fine EM on larger shapes (k-nearest posterior).  The r + 7 parameters of the motion are
 #: determined many times over by a thousand points; the fine stage settles them at the spacing
@@ -454,7 +455,6 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
 
     iteration = 0
     converged = False
-    limit = EXTRAPOLATION_LIMIT
     history = [state]                     # consecutive plain iterations since the last extrapolation
     while iteration < iterations:
         new = step(state)
@@ -469,7 +469,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         history = history[-2:] + [state]
         if len(history) < 3 or change > accelerate * previous.sigma2 or iteration == iterations:
             continue
-        jumped, capped = _extrapolated(history, X, Phi, limit)
+        jumped = _extrapolated(history, X, Phi, EXTRAPOLATION_LIMIT)
         history = [state]
         if jumped is None:
             continue
@@ -477,17 +477,19 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         iteration += 1
         if landed is None:
             continue
-        # The jump is kept when it lands nearer a fixed point than the plain iterations had come:
-        # its own step is shorter than their last one.
-        if _step_length(jumped, landed) < _step_length(previous, state):
+        # The jump is kept when it lands nearer a fixed point than the plain iterations had come
+        # (its own step is shorter than their last one), or further down the descent (sigma^2
+        # lower than they reached by more than the tolerance, a change that counts, so rounding
+        # cannot tip it).  The step alone rejects a jump along a slow slide, where the EM's steps
+        # lengthen as it goes on down: on the Sunnybrook 32 -> 28 contour the similarity path
+        # kept 7 of 28 jumps and took 102 iterations, 49 with both tests.
+        lower = landed.sigma2 < (1.0 - tolerance) * state.sigma2
+        if lower or _step_length(jumped, landed) < _step_length(previous, state):
             converged = abs(landed.sigma2 - jumped.sigma2) <= tolerance * jumped.sigma2
             state = landed
             history = [state]
-            limit *= EXTRAPOLATION_GROWTH if capped else 1.0
             if converged:
                 break
-        else:
-            limit = max(EXTRAPOLATION_LIMIT, limit / EXTRAPOLATION_GROWTH)
     sim, w, _, Y, sigma2 = state
     c = outlier_constant(sigma2, dim, n1, Z.shape[0], outlier)
     return Registration(positions=Y, similarity=sim, weights=w, sigma2=sigma2,
@@ -518,37 +520,35 @@ def _step_length(before: _State, after: _State) -> float:
 
 
 def _extrapolated(history: list, X: np.ndarray, Phi: np.ndarray,
-                  limit: float) -> tuple[Optional[_State], bool]:
+                  limit: float) -> Optional[_State]:
     """The squared extrapolation (SQUAREM; Varadhan and Roland, 2008) of three consecutive EM
     iterates theta_0, theta_1, theta_2 (``history``, :class:`_State`): with r = theta_1 - theta_0
     and v = theta_2 - 2 theta_1 + theta_0, theta' = theta_0 - 2 a r + a^2 v, a = -|r| / |v|
     (at most -1; a = -1 is theta_2).  theta holds s R (a dim x dim matrix), t, w and log sigma^2;
     s R is taken back to a scaled rotation by its polar factor.  |a| is capped at ``limit``.
-    Returns the extrapolated iterate and whether the cap cut its factor; (None, False) when the
-    steps do not bend (v = 0) or the extrapolation is not a finite, positively scaled
-    similarity."""
+    Returns the extrapolated iterate; None when the steps do not bend (v = 0) or the
+    extrapolation is not a finite, positively scaled similarity."""
     t0, t1, t2 = (_parameters(h) for h in history)
     r, v = t1 - t0, t2 - 2.0 * t1 + t0
     nv = float(np.linalg.norm(v))
     if not nv > 0.0:
-        return None, False
+        return None
     a = min(-float(np.linalg.norm(r)) / nv, -1.0)
-    capped = a < -limit
     a = max(a, -limit)
     theta = t0 - 2.0 * a * r + a * a * v
     if not np.all(np.isfinite(theta)):
-        return None, False
+        return None
     dim = X.shape[1]
     A = theta[:dim * dim].reshape(dim, dim)
     R = rotation_of(A)
     scale = float(np.add.reduce(R * A, axis=None)) / dim
     if not scale > 0.0:
-        return None, False
+        return None
     w = theta[dim * dim + dim:-1]
     sim = Similarity(rotation=R, scale=scale, translation=theta[dim * dim:dim * dim + dim])
     U = displaced(X, Phi, w)
     sigma2 = max(math.exp(min(float(theta[-1]), 700.0)), SIGMA2_FLOOR)
-    return _State(sim, w, U, sim.apply(U), sigma2), capped
+    return _State(sim, w, U, sim.apply(U), sigma2)
 
 
 def vertex_basis(modes: Modes, count: int, vertices: np.ndarray, nodes: Optional[np.ndarray] = None,

@@ -36,7 +36,7 @@ test-paraview: $(VENV)/.installed
 	sh tests/paraview/setup.sh
 	MODALMORPH_REQUIRE_PARAVIEW=1 $(PY) -m pytest -q tests/test_paraview.py tests/test_paraview_labels.py
 
-# Hand-written mutants of fem/ and dynamics/ (tests/mutation/run.py): green only if every one is killed.
+# Hand-written mutants of fem/, dynamics/ and the EM's tail (tests/mutation/run.py): green only if every one is killed.
 test-mutation: $(VENV)/.installed
 	$(PY) tests/mutation/run.py --jobs 2
 

@@ -1,4 +1,5 @@
-"""Mutation check: hand-written mutants of the FEM and dynamics code must each be killed by the tests.
+"""Mutation check: hand-written mutants of the FEM, dynamics and EM code must each be killed by the
+tests.
 
     python tests/mutation/run.py [--jobs 2] [--only NAME ...] [--list]
 
@@ -135,6 +136,14 @@ MUTANTS = (
            "return 0.5 * (x * x) @ np.maximum(values, 0.0) / young",
            "return (x * x) @ np.maximum(values, 0.0) / young",
            ("test_axial.py::test_modal_energy_equals_the_nodal_energy",)),
+    # correspond/refine.py: the EM's extrapolated tail
+    Mutant("extrapolation-kept-on-step-alone", "correspond/refine.py",
+           "lower = landed.sigma2 < (1.0 - tolerance) * state.sigma2", "lower = False",
+           ("test_refine.py::test_a_real_slide_runs_to_convergence_not_to_the_cap",)),
+    Mutant("extrapolation-unbounded", "correspond/refine.py",
+           "jumped = _extrapolated(history, X, Phi, EXTRAPOLATION_LIMIT)",
+           "jumped = _extrapolated(history, X, Phi, math.inf)",
+           ("test_refine.py::test_real_slices_keep_their_scanner_orientation",)),
 )
 
 

@@ -113,9 +113,9 @@ TOLERANCE = 1e-4
 ACCELERATION_ONSET = 1e-2
 #: Largest extrapolation factor |a|: a jump covers at most 2 |a| = 8 plain iterations of a straight
 #: tail.  Fixed: Varadhan and Roland's scheme grows it (x 4) after each kept jump it capped, and
-#: with jumps also kept on sigma^2 (see :func:`register`) the factors grew to 256 and more along a
-#: slide and blew rounding up into the path choices: Sunnybrook HF slice 1 matched in its own pose
-#: and turned 40 degrees differed by 25 % of the diagonal; with the bound fixed, by 2e-7.
+#: with jumps also kept on sigma^2 (see :func:`register`) it grew to 256 along a slide and blew
+#: rounding up into the path choices: Sunnybrook HF slice 1 matched in its own pose and turned 40
+#: degrees differed by 25 % of the diagonal; with the bound fixed, by 2e-7.
 EXTRAPOLATION_LIMIT = 4.0
 #: Farthest-point samples per shape of the coarse EM (exact posterior, O(m^2) per iteration), and
 #: of the fine EM on larger shapes (k-nearest posterior).  The r + 7 parameters of the motion are
@@ -482,7 +482,7 @@ def register(X: np.ndarray, Z: np.ndarray, Phi: np.ndarray, lam: np.ndarray, sta
         # lower than they reached by more than the tolerance, a change that counts, so rounding
         # cannot tip it).  The step alone rejects a jump along a slow slide, where the EM's steps
         # lengthen as it goes on down: on the Sunnybrook 32 -> 28 contour the similarity path
-        # kept 7 of 28 jumps and took 102 iterations, 49 with both tests.
+        # kept 7 of 28 jumps and took 102 iterations, 52 with both tests.
         lower = landed.sigma2 < (1.0 - tolerance) * state.sigma2
         if lower or _step_length(jumped, landed) < _step_length(previous, state):
             converged = abs(landed.sigma2 - jumped.sigma2) <= tolerance * jumped.sigma2

@@ -215,6 +215,41 @@ def test_axial_quad_mesh_names_the_mechanism_without_warnings():
     assert "mechanism" in str(out) and "eigenvalue is zero" in str(out) and "sclaroff" in str(out)
 
 
+def _voxel_block(size):
+    """The boundary of a size^3 block of unit voxels, each face square split into two triangles: a
+    closed surface; from size 4 on, a face's middle vertices have all their bars (mesh edges and
+    hinge bars) in the face's plane."""
+    n = size + 1
+    index = {}
+    tris = []
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        for side in (0, size):
+            for i in range(size):
+                for j in range(size):
+                    corners = []
+                    for di, dj in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                        p = [0, 0, 0]
+                        p[axis], p[u], p[v] = side, i + di, j + dj
+                        corners.append(index.setdefault(tuple(p), len(index)))
+                    a, b, c, d = corners if side else corners[::-1]
+                    tris += [(a, b, c), (a, c, d)]
+    points = np.array(sorted(index, key=index.get), dtype=float)
+    assert points.shape[0] == n ** 3 - (n - 2) ** 3
+    return mm.Shape(points, polys=tuple(np.array(t) for t in tris))
+
+
+def test_axial_voxel_surface_names_its_flat_patches_and_the_fixes():
+    """Bars on a triangulated voxel-face surface: a vertex inside a flat face has all its bars in
+    one plane, so moving it off the plane costs no strain energy to first order.  The message
+    names flat patches and smoothing, not only quads (the mesh is already triangles)."""
+    out = _api_outcome(lambda: mm.match(_voxel_block(4), _voxel_block(4), element="axial"))
+    assert isinstance(out, mm.ModalMorphError)
+    assert "flat patches" in str(out) and "Smooth" in str(out) and "sclaroff" in str(out)
+    fixed = _api_outcome(lambda: mm.match(_voxel_block(4), _voxel_block(4), element="sclaroff"))
+    assert not isinstance(fixed, mm.ModalMorphError), fixed
+
+
 def test_the_offered_fix_for_the_mechanism_works():
     out = _api_outcome(lambda: mm.morph(_quad_grid(6, 0.3), _quad_grid(6, 0.5), element="sclaroff"))
     assert not isinstance(out, mm.ModalMorphError), out

@@ -4,9 +4,9 @@
 
 A mask's boundary taken voxel face by voxel face (each face square split into two triangles) has
 exact ties everywhere: flat patches, right-angle edges between faces of one area, grid-aligned
-points.  Two ellipsoidal masks on one grid (axes 5, 5, 7.5 and 4.6, 5.2, 7.0 voxels) are matched
-with :func:`modalmorph.match` (default options, each element) in the grid's pose and with both
-turned by ``--turn`` degrees about one axis; printed per element: the largest distance between
+points.  Two ellipsoidal masks on one grid (semi-axes 4.4, 5.3, 7.5 and 4.6, 5.2, 7.0 voxels) are
+matched with :func:`modalmorph.match` (default options, each element) in the grid's pose and with
+both turned by ``--turn`` degrees about one axis; printed per element: the largest distance between
 the turned pair's matched positions (turned back) and the unturned ones, over the target's
 bounding-box diagonal (a pose-invariant matcher gives rounding-level figures), the fitted turn
 of the unturned match, and the CPU seconds.  Bars refuse such a surface (a vertex inside a flat
@@ -55,7 +55,8 @@ def voxel_surface(mask: np.ndarray) -> mm.Shape:
 
 
 def ellipsoid(axes) -> np.ndarray:
-    """The voxels of :data:`GRID` inside the ellipsoid of semi-axes ``axes`` about :data:`CENTRE`."""
+    """The voxels of :data:`GRID` inside the ellipsoid of semi-axes ``axes`` (voxels) about
+    :data:`CENTRE`."""
     g = np.indices(GRID).astype(np.float64)
     r = (g - CENTRE[:, None, None, None]) / np.asarray(axes, dtype=np.float64)[:, None, None, None]
     return np.sum(r * r, axis=0) <= 1.0
@@ -65,7 +66,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--turn", type=float, default=40.0, help="degrees, about (0.3, -0.5, 0.4)")
     args = parser.parse_args()
-    source, target = voxel_surface(ellipsoid((5.0, 5.0, 7.5))), voxel_surface(ellipsoid((4.6, 5.2, 7.0)))
+    source = voxel_surface(ellipsoid((4.4, 5.3, 7.5)))
+    target = voxel_surface(ellipsoid((4.6, 5.2, 7.0)))
     axis = np.array([0.3, -0.5, 0.4])
     R = Rotation.from_rotvec(np.radians(args.turn) * axis / np.linalg.norm(axis)).as_matrix()
     print(f"source {source.n} vertices, target {target.n}; pair turned by {args.turn:g} deg\n")

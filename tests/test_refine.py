@@ -148,6 +148,28 @@ def test_contour_normals_turn_with_a_traced_contour():
         np.testing.assert_allclose(np.abs(np.sum(turned * (n @ turn.T), axis=1)), 1.0, atol=1e-12)
 
 
+def test_surface_normals_turn_with_a_voxel_face_surface():
+    """A voxel block's surface (two triangles per face square): along its edges and at its
+    corners planar fans of one area meet at right angles, where the triangles' tensor has no
+    single principal direction (its eigenvector followed the rounding: on a voxel ellipsoid 420
+    of 610 normals came out up to 90 degrees from the turned ones).  There the normal is the area
+    vector within the tied eigenvectors' span (the fans' bisector, a corner's diagonal): the same
+    normals, turned, for the surface turned."""
+    from scipy.spatial.transform import Rotation
+    from modalmorph.correspond.normals import vertex_normals
+    from test_fuzz_api import _voxel_block
+    block = _voxel_block(2)
+    n = vertex_normals(block)
+    diagonal = np.sort(np.abs(n), axis=1)
+    bisectors = np.all(np.abs(diagonal - [0.0, np.sqrt(0.5), np.sqrt(0.5)]) < 1e-12, axis=1)
+    corners = np.all(np.abs(diagonal - np.sqrt(1.0 / 3.0)) < 1e-12, axis=1)
+    assert bisectors.any() and corners.any(), (bisectors.sum(), corners.sum())
+    for rotvec in ([0.3, -0.5, 0.4], [1.2, 0.1, -2.0]):
+        R = Rotation.from_rotvec(rotvec).as_matrix()
+        turned = vertex_normals(Shape(2.5 * block.points @ R.T + 7.0, polys=block.polys))
+        np.testing.assert_allclose(np.abs(np.sum(turned * (n @ R.T), axis=1)), 1.0, atol=1e-12)
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), corners=st.integers(2, 3), cells=st.integers(1, 40))
 def test_vertex_normal_tensor_sums_are_add_at_bit_for_bit(seed, corners, cells):

@@ -162,11 +162,11 @@ def check_stiff(modes: Modes, role: str, element: str) -> None:
     values = modes.values
     first = values[modes.elastic[0]] if modes.elastic.size else 0.0
     if not first > 1e-10 * float(np.max(np.abs(values))):
-        fix = ("bars on an open mesh, on a mesh of quads or on flat patches (a vertex whose bars all "
-               "lie in one plane moves off it freely, as on a voxel-face surface exported without "
-               "smoothing) can be one: use element='sclaroff', triangulate the mesh "
-               "(vtkTriangleFilter, ParaView: Triangulate) or smooth it (vtkWindowedSincPolyDataFilter, "
-               "ParaView: Smooth)" if element == "axial"
+        fix = ("bars on an open mesh, on a mesh of quads or on flat patches (a vertex whose bars "
+               "all lie in one plane moves off it freely, as on a voxel-face surface exported "
+               "without smoothing) can be one: use element='sclaroff', triangulate the mesh "
+               "(vtkTriangleFilter, ParaView: Triangulate) or smooth it "
+               "(vtkWindowedSincPolyDataFilter, ParaView: Smooth)" if element == "axial"
                else "check the shape for disconnected or collapsed parts")
         raise ModalMorphError(f"the {role}'s {element} model is a mechanism: its first elastic "
                               f"eigenvalue is zero (a deformation without strain energy); {fix}")

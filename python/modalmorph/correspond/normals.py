@@ -3,7 +3,9 @@
 A vertex's normal is the principal eigenvector of sum_c a_c n_c n_c^T over its cells c (segments
 in 2D, triangles in 3D; a_c the cell's length or area, n_c its unit normal); on a contour, where
 that tensor is isotropic (two segments of one length at a right angle, as at the corners of a
-contour traced on a pixel grid), the normal of the chord between the vertex's two neighbours.
+contour traced on a pixel grid), the normal of the chord between the vertex's two neighbours; on
+a surface, where its top two eigenvalues tie (planar fans of one area at a right angle, as on a
+voxel-face surface), the vertex's area vector projected onto the tied eigenvectors' span.
 The sign is arbitrary: the E-step compares normals by |n_y . n_z|, so meshes whose cells are not
 consistently oriented (common after decimation or from a point list turned into a polyline) need
 no re-orientation.  numpy's batched ``eigh`` does the per-vertex 2x2 / 3x3 eigenproblems.
@@ -56,7 +58,40 @@ def vertex_normals(shape: Shape) -> Optional[np.ndarray]:
         flat = w[:, 1] - w[:, 0] <= ISOTROPIC_RTOL * w[:, 1]
         if flat.any():
             _chord_normals(points, cells, normals, flat)
+    else:
+        # Where the triangles' tensor has no single principal direction (its top two eigenvalues
+        # equal to rounding), the area vector's direction within the top eigenspace.
+        tied = w[:, 2] - w[:, 1] <= ISOTROPIC_RTOL * w[:, 2]
+        if tied.any():
+            area = _corner_sums(cells, 0.5 * triangle_normals(points, cells), points.shape[0])
+            _area_normals(area, w, V, normals, tied)
     return normals
+
+
+def _area_normals(area: np.ndarray, w: np.ndarray, V: np.ndarray, normals: np.ndarray,
+                  which: np.ndarray) -> None:
+    """The normal of each surface vertex in ``which`` ((n,) bool): its area vector ``area`` (n, 3),
+    the sum of its triangles' oriented area vectors, projected onto the top eigenspace of its
+    triangles' tensor (eigenvalues w (n, 3) ascending, eigenvectors V (n, 3, 3)) and normalised,
+    in place in ``normals`` (n, 3); a vertex whose projection vanishes (its triangles wound both
+    ways) keeps its eigenvector.
+
+    The tensor's top two eigenvalues tie where two planar fans of one area meet at a right angle,
+    along the edges and at the corners of a voxel-face surface (a mask exported without
+    smoothing; at a corner all three tie); there its eigenvector is whatever the rounding makes
+    it, and the same surface turned got normals up to 90 degrees apart.  The top eigenspace is
+    the span of the tied eigenvectors (all of space where the third ties too); the area vector's
+    part in it is the bisector of the fans (the corner's diagonal), which turns with the surface.
+    """
+    rows = np.flatnonzero(which)
+    top = V[rows][:, :, 1:]                                            # (k, 3, 2)
+    full = w[rows, 1] - w[rows, 0] <= ISOTROPIC_RTOL * w[rows, 2]      # the third ties too
+    a = area[rows]
+    projected = np.einsum("kij,kj->ki", top, np.einsum("kij,ki->kj", top, a))
+    projected[full] = a[full]
+    length = np.linalg.norm(projected, axis=1)
+    ok = length > ISOTROPIC_RTOL * np.linalg.norm(a, axis=1)
+    normals[rows[ok]] = projected[ok] / length[ok, None]
 
 
 #: Relative gap (lambda_max - lambda_min) / lambda_max of a contour vertex's segment tensor at or

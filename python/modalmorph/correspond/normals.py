@@ -98,7 +98,9 @@ def _area_normals(area: np.ndarray, w: np.ndarray, V: np.ndarray, normals: np.nd
 #: below which it counts as isotropic and the vertex takes its chord's normal
 #: (:func:`_chord_normals`): equal to rounding where two segments of one length meet at a right
 #: angle; a real gap, however small, keeps the tensor's eigenvector, which then turns with the
-#: contour.
+#: contour.  On a surface, the same relative gap between the two largest eigenvalues of a
+#: vertex's triangle tensor (and between the two smallest, over the largest, for a corner where
+#: all three tie) marks the ties of :func:`_area_normals`.
 ISOTROPIC_RTOL = 1e-9
 
 

@@ -29,7 +29,9 @@ from modalmorph.correspond.matching import rotation_angle  # noqa: E402
 from modalmorph.geometry import bbox_diagonal, fit_similarity  # noqa: E402
 
 GRID = (14, 14, 18)
-CENTRE = np.array([6.5, 6.5, 8.5])
+#: Off the voxel centres: a mask centred on one is mirror-symmetric about three planes, so turns by
+#: 180 degrees map it onto itself and several correspondences fit exactly as well.
+CENTRE = np.array([6.3, 6.8, 8.4])
 
 
 def voxel_surface(mask: np.ndarray) -> mm.Shape:
@@ -54,11 +56,12 @@ def voxel_surface(mask: np.ndarray) -> mm.Shape:
     return mm.Shape(points, polys=tuple(tris))
 
 
-def ellipsoid(axes) -> np.ndarray:
-    """The voxels of :data:`GRID` inside the ellipsoid of semi-axes ``axes`` (voxels) about
-    :data:`CENTRE`."""
-    g = np.indices(GRID).astype(np.float64)
-    r = (g - CENTRE[:, None, None, None]) / np.asarray(axes, dtype=np.float64)[:, None, None, None]
+def ellipsoid(axes, grid=GRID, centre=CENTRE) -> np.ndarray:
+    """The voxels of a grid of shape ``grid`` inside the ellipsoid of semi-axes ``axes`` about
+    ``centre`` (voxel units; voxel (i, j, k) at the point (i, j, k))."""
+    g = np.indices(grid).astype(np.float64)
+    c = np.asarray(centre, dtype=np.float64)[:, None, None, None]
+    r = (g - c) / np.asarray(axes, dtype=np.float64)[:, None, None, None]
     return np.sum(r * r, axis=0) <= 1.0
 
 

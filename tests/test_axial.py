@@ -7,7 +7,7 @@ from scipy.sparse import coo_matrix
 from scipy.spatial import Delaunay
 
 from modalmorph.fem import modes as modes_mod
-from modalmorph.fem.axial import bar_edges, bar_matrices, delaunay_edges, hinge_edges
+from modalmorph.fem.axial import _simplex_edges, bar_edges, bar_matrices, delaunay_edges, hinge_edges
 from modalmorph.materials import Material
 from modalmorph.fem.modes import truss_modes
 from modalmorph.fem.rigid import rigid_fields
@@ -250,6 +250,11 @@ def _edge_set(points: np.ndarray) -> set:
     return set(map(tuple, delaunay_edges(points).tolist()))
 
 
+def _qhull_edge_set(points: np.ndarray) -> set:
+    """The edges of qhull's own triangulation, ties broken as it breaks them."""
+    return set(map(tuple, _simplex_edges(Delaunay(points).simplices).tolist()))
+
+
 def _pixel_contour() -> np.ndarray:
     """A limacon traced on a unit pixel grid, as a segmentation's contour is: runs of collinear
     points and cocircular quadruples everywhere."""
@@ -264,12 +269,8 @@ def test_a_pixel_contour_truss_does_not_depend_on_its_pose():
     """qhull ties collinear and cocircular points by the coordinates' rounding: turned 40 degrees,
     this contour's triangulation differs in several edges; the Delaunay graph does not."""
     P = _pixel_contour()
-    raw = set(map(tuple, unique_edges(np.concatenate(
-        [s[:, [a, b]] for s in [Delaunay(_turned(P, 40.0, (37.0, 74.0))).simplices]
-         for a, b in ((0, 1), (1, 2), (0, 2))])).tolist()))
     base = _edge_set(P)
-    assert raw != set(map(tuple, unique_edges(np.concatenate(
-        [s[:, [a, b]] for s in [Delaunay(P).simplices] for a, b in ((0, 1), (1, 2), (0, 2))])).tolist()))
+    assert _qhull_edge_set(_turned(P, 40.0, (37.0, 74.0))) != _qhull_edge_set(P)
     for degrees, shift, scale in ((40.0, (37.0, 74.0), 1.0), (123.0, (0.0, 0.0), 1.0),
                                   (0.0, (0.0, 0.0), 1000.0), (271.0, (-5.5, 2.25), 1e-3)):
         assert _edge_set(_turned(P, degrees, shift, scale)) == base, (degrees, scale)
@@ -285,9 +286,7 @@ def test_collinear_hull_points_are_not_bridged_and_cocircular_cells_get_both_dia
     assert _edge_set(Q) == {(0, 1), (1, 2), (2, 3), (0, 3), (0, 2), (1, 3)}
     # Points in general position: the triangulation's own edges.
     R = np.random.default_rng(4).random((30, 2))
-    simplices = Delaunay(R).simplices
-    assert _edge_set(R) == set(map(tuple, unique_edges(np.concatenate(
-        [simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [0, 2]]])).tolist()))
+    assert _edge_set(R) == _qhull_edge_set(R)
 
 
 @settings(max_examples=60, deadline=None)

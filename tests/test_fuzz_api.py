@@ -2,7 +2,9 @@
 another exception, a warning or a silently wrong result (issue 12, classes 4, 7 and 10)."""
 import functools
 import json
+import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +14,8 @@ from hypothesis.extra import numpy as hnp
 
 import modalmorph as mm
 from modalmorph import synthetic
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 from modalmorph.options import OPTION_NAMES, make_options
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -216,27 +220,15 @@ def test_axial_quad_mesh_names_the_mechanism_without_warnings():
 
 
 def _voxel_block(size):
-    """The boundary of a size^3 block of unit voxels, each face square split into two triangles: a
-    closed surface; from size 4 on, a face's middle vertices have all their bars (mesh edges and
-    hinge bars) in the face's plane."""
+    """The boundary of a size^3 block of unit voxels, each face square split into two triangles
+    (``bench/bench_voxel_pose.py``'s voxel surface of a full mask): a closed surface; from size 4
+    on, a face's middle vertices have all their bars (mesh edges and hinge bars) in the face's
+    plane."""
+    from bench_voxel_pose import voxel_surface
+    block = voxel_surface(np.ones((size, size, size), dtype=bool))
     n = size + 1
-    index = {}
-    tris = []
-    for axis in range(3):
-        u, v = [a for a in range(3) if a != axis]
-        for side in (0, size):
-            for i in range(size):
-                for j in range(size):
-                    corners = []
-                    for di, dj in ((0, 0), (1, 0), (1, 1), (0, 1)):
-                        p = [0, 0, 0]
-                        p[axis], p[u], p[v] = side, i + di, j + dj
-                        corners.append(index.setdefault(tuple(p), len(index)))
-                    a, b, c, d = corners if side else corners[::-1]
-                    tris += [(a, b, c), (a, c, d)]
-    points = np.array(sorted(index, key=index.get), dtype=float)
-    assert points.shape[0] == n ** 3 - (n - 2) ** 3
-    return mm.Shape(points, polys=tuple(np.array(t) for t in tris))
+    assert block.n == n ** 3 - (n - 2) ** 3
+    return block
 
 
 def test_axial_voxel_surface_names_its_flat_patches_and_the_fixes():

@@ -142,8 +142,7 @@ def test_contour_normals_turn_with_a_traced_contour():
     np.testing.assert_allclose(np.abs(n[1]), [np.sqrt(0.5), np.sqrt(0.5)], atol=1e-12)
     np.testing.assert_allclose(np.abs(n[10]), [0.0, 1.0], atol=1e-12)
     for degrees in (40.0, 123.0):
-        a = np.radians(degrees)
-        turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        turn = rotation2(degrees)
         turned = vertex_normals(Shape(3.0 * P @ turn.T + 5.0, lines=[loop]))
         np.testing.assert_allclose(np.abs(np.sum(turned * (n @ turn.T), axis=1)), 1.0, atol=1e-12)
 
@@ -221,11 +220,9 @@ def test_real_slices_keep_their_scanner_orientation(element):
     from importlib import resources
     pytest.importorskip("vtkmodules")
     from modalmorph.io.vtkio import read_polydata, shape_from_polydata
-    from modalmorph.shape import Shape
     base = resources.files("modalmorph") / "data" / "sunnybrook" / "SC-HF-I-07" / "2d"
     bound = 20.0 if element == "sclaroff" else 30.0
-    a = np.radians(40.0)
-    turn = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    turn = rotation2(40.0)
     for i in (1, 4):
         shapes = []
         for phase in ("ED", "ES"):

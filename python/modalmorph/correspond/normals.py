@@ -52,19 +52,15 @@ def vertex_normals(shape: Shape) -> Optional[np.ndarray]:
         return None
     w, V = np.linalg.eigh(tensor)
     normals = V[:, :, -1]
-    if dim == 2:
-        # Where the segments' tensor has no principal direction (its two eigenvalues equal to
-        # rounding), the chord's normal.
-        flat = w[:, 1] - w[:, 0] <= ISOTROPIC_RTOL * w[:, 1]
-        if flat.any():
-            _chord_normals(points, cells, normals, flat)
-    else:
-        # Where the triangles' tensor has no single principal direction (its top two eigenvalues
-        # equal to rounding), the area vector's direction within the top eigenspace.
-        tied = w[:, 2] - w[:, 1] <= ISOTROPIC_RTOL * w[:, 2]
-        if tied.any():
-            area = _corner_sums(cells, 0.5 * triangle_normals(points, cells), points.shape[0])
-            _area_normals(area, w, V, normals, tied)
+    # Where the tensor has no single principal direction (its top two eigenvalues equal to
+    # rounding): on a contour the chord's normal, on a surface the area vector's direction within
+    # the top eigenspace.
+    tied = w[:, -1] - w[:, -2] <= ISOTROPIC_RTOL * w[:, -1]
+    if tied.any() and dim == 2:
+        _chord_normals(points, cells, normals, tied)
+    elif tied.any():
+        area = _corner_sums(cells, unit * size[:, None], points.shape[0])
+        _area_normals(area, w, V, normals, tied)
     return normals
 
 

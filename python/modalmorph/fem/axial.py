@@ -78,9 +78,8 @@ def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.nd
     gap = np.abs(np.sqrt(np.sum((points[far] - centre[t]) ** 2, axis=1)) - radius[t])
     tied = gap <= DEGENERATE_RTOL * radius[t]
     live = np.flatnonzero(~flat)
-    own = _simplex_edges(triangles)
     if not live.size:
-        return own
+        return _simplex_edges(triangles)
     graph = coo_matrix((np.ones(np.count_nonzero(tied)), (t[tied], other[tied])),
                        shape=(len(triangles), len(triangles)))
     _, cell = connected_components(graph, directed=False)
@@ -95,7 +94,7 @@ def _tie_free_edges(points: np.ndarray, triangles: np.ndarray, neighbours: np.nd
             pairs.append(np.column_stack([group[i], group[j]]))
     edges = unique_edges(np.concatenate(pairs))
     if np.unique(edges).size < np.unique(triangles).size:       # a point left only on flat ones
-        return own
+        return _simplex_edges(triangles)
     return edges
 
 

@@ -5,6 +5,7 @@
 A mask's boundary taken voxel face by voxel face (each face square split into two triangles) has
 exact ties everywhere: flat patches, right-angle edges between faces of one area, grid-aligned
 points.  Two ellipsoidal masks on one grid (semi-axes 4.4, 5.3, 7.5 and 4.6, 5.2, 7.0 voxels) are
+(and a smaller pair, 3.1, 3.7, 5.2 and 3.2, 3.6, 4.9 voxels) are
 matched with :func:`modalmorph.match` (default options, each element) in the grid's pose and with
 both turned by ``--turn`` degrees about one axis; printed per element: the largest distance between
 the turned pair's matched positions (turned back) and the unturned ones, over the target's
@@ -65,17 +66,25 @@ def ellipsoid(axes, grid=GRID, centre=CENTRE) -> np.ndarray:
     return np.sum(r * r, axis=0) <= 1.0
 
 
+#: Semi-axes (voxels) of the source and target masks of each pair.
+PAIRS = (((4.4, 5.3, 7.5), (4.6, 5.2, 7.0)), ((3.1, 3.7, 5.2), (3.2, 3.6, 4.9)))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--turn", type=float, default=40.0, help="degrees, about (0.3, -0.5, 0.4)")
     args = parser.parse_args()
-    source = voxel_surface(ellipsoid((4.4, 5.3, 7.5)))
-    target = voxel_surface(ellipsoid((4.6, 5.2, 7.0)))
     axis = np.array([0.3, -0.5, 0.4])
     R = Rotation.from_rotvec(np.radians(args.turn) * axis / np.linalg.norm(axis)).as_matrix()
-    print(f"source {source.n} vertices, target {target.n}; pair turned by {args.turn:g} deg\n")
-    print("| element | moved / diagonal | turn of the unturned match (deg) | CPU s |")
-    print("|---|---|---|---|")
+    print(f"pairs turned by {args.turn:g} deg\n")
+    print("| vertices | element | moved / diagonal | turn of the unturned match (deg) | CPU s |")
+    print("|---|---|---|---|---|")
+    for axes in PAIRS:
+        _pair_rows(*(voxel_surface(ellipsoid(a)) for a in axes), R)
+
+
+def _pair_rows(source: mm.Shape, target: mm.Shape, R: np.ndarray) -> None:
+    """One row per element: the pair matched in its pose and turned by R."""
     for element in ("sclaroff", "axial"):
         t0 = time.process_time()
         try:
@@ -83,11 +92,12 @@ def main() -> None:
             m1 = mm.match(mm.Shape(source.points @ R.T, polys=source.polys),
                           mm.Shape(target.points @ R.T, polys=target.polys), element=element)
         except mm.ModalMorphError as why:
-            print(f"| {element} | refused: {why} | | |")
+            print(f"| {source.n} → {target.n} | {element} | refused: {why} | | |")
             continue
         moved = np.linalg.norm(np.asarray(m1.positions) @ R - np.asarray(m0.positions), axis=1)
         turn = rotation_angle(fit_similarity(source.points, np.asarray(m0.positions)).rotation)
-        print(f"| {element} | {moved.max() / bbox_diagonal(target.points):.1e} | {turn:.2f} | "
+        print(f"| {source.n} → {target.n} | {element} | "
+              f"{moved.max() / bbox_diagonal(target.points):.1e} | {turn:.2f} | "
               f"{time.process_time() - t0:.2f} |", flush=True)
 
 

@@ -4,6 +4,7 @@ from importlib import resources
 
 import numpy as np
 import pytest
+from hypothesis import given, settings, strategies as st
 from scipy.spatial import ConvexHull
 
 import modalmorph as mm
@@ -109,6 +110,34 @@ def test_flipped_surface_goals_are_relaxed_on_the_target():
     assert closest_points(target, out).distance.max() < 1e-9
     kept = np.all(out == goals, axis=1)
     assert np.count_nonzero(kept) > 0.8 * source.n
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 10_000), far=st.sampled_from([1.0, 100.0, 1e4]))
+def test_a_collapsed_goal_triangle_is_folded_whatever_its_rounding(seed, far):
+    """Goal triangles collapsed to a point or a line up to rounding (two vertices 1e-13 of an
+    edge apart, or the three on one line), far from the origin or not: folded (inside out) in
+    the goals' fold test and in the frames' quality measure alike, whatever the rounding's
+    direction; the test was the sign of their facing, which that direction decides.  A thin
+    triangle of 1e-6 of its area, the right way round, is not folded."""
+    from modalmorph.correspond.foldfree import flipped
+    from modalmorph.dynamics.quality import frame_flipped_mask
+    rng = np.random.default_rng(seed)
+    source = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    tri = np.array([[0, 1, 2]])
+    base = rng.normal(size=3) * far
+    nudge = rng.normal(size=3) * 1e-13
+    collapsed = [np.array([base, base + nudge, base + [0.0, 1.0, 0.0]]),
+                 np.array([base, base + [1.0, 0.0, 0.0], base + [2.0, 0.0, 0.0] + nudge])]
+    thin = np.array([base, base + [1.0, 0.0, 0.0], base + [0.0, 1e-6, 0.0]])
+    up = np.array([[0.0, 0.0, 1.0]])
+    for goals, folded in [(g, True) for g in collapsed] + [(thin, False)]:
+        assert flipped(up, np.array([True]), goals, tri, 1.0)[0] == folded
+        # The frame measure with the source's other vertices far away, so the fitted turn is the
+        # identity: only the triangle's own facing decides.
+        points = np.vstack([source, [[5.0, 5.0, 5.0], [-5.0, 5.0, -5.0], [5.0, -5.0, -5.0]]])
+        frame = np.vstack([goals - base, points[3:]])
+        assert frame_flipped_mask(frame[None] + base, points, tri)[0, 0] == folded
 
 
 def test_relaxation_stops_once_it_no_longer_lowers_the_flips():

@@ -169,6 +169,23 @@ def test_surface_normals_turn_with_a_voxel_face_surface():
         np.testing.assert_allclose(np.abs(np.sum(turned * (n @ R.T), axis=1)), 1.0, atol=1e-12)
 
 
+def test_voxel_masks_on_one_grid_match_alike_in_any_pose():
+    """Two ellipsoidal masks on one voxel grid, exported face by face (bench/bench_voxel_pose.py's
+    smaller pair, 288 -> 282 vertices): many source vertices land exactly on one target vertex, so
+    goal triangles collapse to a point or a line.  Such a triangle counts as folded in every pose;
+    when the test was the sign of its rounding, 29 or 32 of them were, by pose, and Debian's
+    numpy 1.24 moved the matched positions by 4.8e-3 of the diagonal when both shapes turned 40
+    degrees (now 1.4e-11 on both stacks)."""
+    from bench_voxel_pose import PAIRS, ellipsoid, voxel_surface
+    source, target = (voxel_surface(ellipsoid(axes)) for axes in PAIRS[1])
+    R = Rotation.from_rotvec(np.radians(40.0) * np.array([0.3, -0.5, 0.4]) / np.sqrt(0.5)).as_matrix()
+    base = mm.match(source, target)
+    turned = mm.match(Shape(source.points @ R.T, polys=source.polys),
+                      Shape(target.points @ R.T, polys=target.polys))
+    moved = np.linalg.norm(turned.positions @ R - base.positions, axis=1)
+    assert moved.max() < 1e-8 * bbox_diagonal(target.points), moved.max()
+
+
 @settings(max_examples=30, deadline=None)
 @given(seed=st.integers(0, 10_000), corners=st.integers(2, 3), cells=st.integers(1, 40))
 def test_vertex_normal_tensor_sums_are_add_at_bit_for_bit(seed, corners, cells):

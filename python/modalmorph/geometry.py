@@ -65,6 +65,27 @@ def triangle_normals(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     return np.cross(points[..., triangles[:, 1], :] - a, points[..., triangles[:, 2], :] - a)
 
 
+#: Facing n . n0 of a triangle's normal n against its reference normal n0 (the source triangle's,
+#: turned into the triangle's frame), over scale^2 |n0|^2 (the facing an undistorted copy at that
+#: scale has), at or below which the triangle counts as turned inside out
+#: (:func:`inside_out`): facing away, collapsed, or collapsed to rounding.  A triangle's normal is
+#: rounded by about eps |x| / |edge| of its size (|x| its coordinates' magnitude: 2e-14 for a
+#: vertex 100 edges from the origin), so a collapsed triangle's rounding stays far below it in any
+#: pose; at 0 instead, goals that collapse onto one target point (two source vertices on one
+#: lattice vertex of a voxel-face surface) counted as flipped in one pose and not in another.
+COLLAPSED_FACING = 1e-9
+
+
+def inside_out(normals: np.ndarray, reference: np.ndarray, scale: float = 1.0) -> np.ndarray:
+    """Whether triangles with normals ``normals`` (..., t, 3) (:func:`triangle_normals`) are turned
+    inside out against ``reference`` (t, 3) or (..., t, 3), the normals they should have up to
+    ``scale`` (their source triangles' turned into their frame; ``scale`` the size ratio, 1 when
+    not known): n . n0 <= :data:`COLLAPSED_FACING` scale^2 |n0|^2, (..., t) bool.  A reference
+    of zero (a source triangle without area) gives True: callers leave those out."""
+    facing = np.sum(normals * reference, axis=-1)
+    return facing <= COLLAPSED_FACING * scale * scale * np.sum(reference * reference, axis=-1)
+
+
 def rotation_of(B: np.ndarray) -> np.ndarray:
     """The proper rotation R maximising tr(R^T B) for a cross-covariance B (dim, dim) =
     sum_k w_k b_k a_k^T, i.e. minimising sum_k w_k |b_k - R a_k|^2: in 2D the turn by

@@ -38,7 +38,7 @@ import numpy as np
 from scipy import sparse
 
 from ..cells import CellLocator
-from ..geometry import fit_similarity, triangle_normals
+from ..geometry import fit_similarity, inside_out, triangle_normals
 from ..shape import Shape
 
 #: Smallest gap between the fitted arc-length parameters of two neighbouring goals, as a fraction
@@ -231,11 +231,12 @@ def _ordered_parameters(points: np.ndarray, s: np.ndarray, w: np.ndarray, target
 
 
 def flipped(turned: np.ndarray, oriented: np.ndarray, goals: np.ndarray,
-            triangles: np.ndarray) -> np.ndarray:
-    """Whether each goal triangle's normal points against (or is zero beside) its source normal
-    turned into the goals' frame, ``turned`` (t, 3); the source triangles not ``oriented`` (zero
-    area) are never flipped."""
-    return oriented & (np.sum(triangle_normals(goals, triangles) * turned, axis=1) <= 0)
+            triangles: np.ndarray, scale: float) -> np.ndarray:
+    """Whether each goal triangle is turned inside out (:func:`modalmorph.geometry.inside_out`):
+    its normal points against its source normal turned into the goals' frame, ``turned`` (t, 3),
+    or it has collapsed (``scale`` the goals' size over the source's); the source triangles not
+    ``oriented`` (zero area) are never flipped."""
+    return oriented & inside_out(triangle_normals(goals, triangles), turned, scale)
 
 
 def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.ndarray,
@@ -264,7 +265,7 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
     R, scale = sim.rotation, sim.scale
     turned = triangle_normals(points, triangles) @ R.T                # fixed: once, not per step
     oriented = np.sum(turned * turned, axis=1) > 0
-    bad = flipped(turned, oriented, goals, triangles)
+    bad = flipped(turned, oriented, goals, triangles, scale)
     if not np.any(bad):
         return goals.copy()
     if isinstance(target, Shape):
@@ -287,7 +288,7 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
         region |= grow & (degree > 0)
         rows = np.flatnonzero(region)
         x[rows] = target.query((A[rows] @ x + pull[rows]) / degree[rows, None]).points
-        bad = flipped(turned, oriented, x, triangles)
+        bad = flipped(turned, oriented, x, triangles, scale)
         count = int(np.count_nonzero(bad))
         since += 1
         if count < fewest:

@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from ..cells import SMALL_CELLS, CellLocator, cells_of, small_cell_distances
 from ..errors import ModalMorphWarning
-from ..geometry import bbox_diagonal, proper_rotations, triangle_normals
+from ..geometry import bbox_diagonal, inside_out, proper_rotations, triangle_normals
 from ..shape import Shape
 
 #: Vertices queried per direction on the intermediate frames of large shapes (an evenly strided
@@ -206,8 +206,7 @@ def frame_flipped_mask(frames: np.ndarray, source: np.ndarray, triangles: np.nda
     turns = proper_rotations(np.einsum("fnb,na->fba", frames - frames.mean(axis=1, keepdims=True),
                                        centred))
     turned = np.einsum("fab,tb->fta", turns, n0[ok])
-    facing = np.sum(triangle_normals(frames, triangles)[:, ok] * turned, axis=2)
-    flipped[:, ok] = facing <= 0
+    flipped[:, ok] = inside_out(triangle_normals(frames, triangles)[:, ok], turned)
     return flipped
 
 

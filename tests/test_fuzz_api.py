@@ -234,10 +234,16 @@ def _voxel_block(size):
 def test_axial_voxel_surface_names_its_flat_patches_and_the_fixes():
     """Bars on a triangulated voxel-face surface: a vertex inside a flat face has all its bars in
     one plane, so moving it off the plane costs no strain energy to first order.  The message
-    names flat patches and smoothing, not only quads (the mesh is already triangles)."""
-    out = _api_outcome(lambda: mm.match(_voxel_block(4), _voxel_block(4), element="axial"))
-    assert isinstance(out, mm.ModalMorphError)
-    assert "flat patches" in str(out) and "Smooth" in str(out) and "sclaroff" in str(out)
+    names flat patches and smoothing, not only quads (the mesh is already triangles).  On a
+    6^3 block the matching's 38 lowest modes are all mechanisms, their eigenvalues rounding of
+    zero (-2e-9 to -6e-10): judged against the largest of those, one looked like a negative-energy
+    mode and the error blamed near-duplicate points; the model's own scale (a diagonal Rayleigh
+    quotient, 2.6e6) shows them as zero."""
+    for size in (4, 6):
+        out = _api_outcome(lambda: mm.match(_voxel_block(size), _voxel_block(size), element="axial"))
+        assert isinstance(out, mm.ModalMorphError)
+        assert "mechanism" in str(out) and "flat patches" in str(out) and "Smooth" in str(out) \
+            and "sclaroff" in str(out), (size, out)
     fixed = _api_outcome(lambda: mm.match(_voxel_block(4), _voxel_block(4), element="sclaroff"))
     assert not isinstance(fixed, mm.ModalMorphError), fixed
 

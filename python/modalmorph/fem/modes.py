@@ -131,9 +131,15 @@ def classify_rigid(q: np.ndarray, vectors: np.ndarray) -> np.ndarray:
 ZERO_RTOL = 1e-9
 
 
-def zero_rounding(values: np.ndarray) -> np.ndarray:
+def zero_rounding(values: np.ndarray, floor: float = 0.0) -> np.ndarray:
     """Eigenvalues with the rounding of zero-energy modes (|lambda| <= :data:`ZERO_RTOL` x the
     largest) set to exactly 0.
+
+    ``floor``: a lower bound of the problem's largest eigenvalue (a diagonal entry's Rayleigh
+    quotient), for a solve of its lowest modes only: there the largest computed can itself be
+    rounding (a truss with more mechanisms than modes asked for, as bars on a voxel-face surface:
+    all of them about 1e-9, one of them negative), and it would make that rounding look like a
+    negative-energy mode.
 
     Raises
     ------
@@ -141,7 +147,7 @@ def zero_rounding(values: np.ndarray) -> np.ndarray:
         If an eigenvalue is more negative than that: the model would have a mode of negative
         energy, which grows without bound under the dynamics.
     """
-    scale = max(float(np.abs(values).max()), np.finfo(float).tiny)
+    scale = max(float(np.abs(values).max()), float(floor), np.finfo(float).tiny)
     if np.any(values < -ZERO_RTOL * scale):
         raise ModalMorphError(f"the model has a negative-energy mode (eigenvalue {values.min():.3g} "
                               f"against a largest {scale:.3g}); the stiffness is not positive "
@@ -149,13 +155,14 @@ def zero_rounding(values: np.ndarray) -> np.ndarray:
     return np.where(np.abs(values) <= ZERO_RTOL * scale, 0.0, values)
 
 
-def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: dict) -> Modes:
+def _finish(points: np.ndarray, values: np.ndarray, vectors: np.ndarray, info: dict,
+            floor: float = 0.0) -> Modes:
     order = np.argsort(values, kind="stable")
     values, vectors = values[order], vectors[:, :, order]
     if not (np.all(np.isfinite(values)) and np.all(np.isfinite(vectors))):
         raise ModalMorphError("the eigensolver returned non-finite modes; the model is degenerate "
                               "(check for near-duplicate points or change sigma)")
-    values = zero_rounding(values)
+    values = zero_rounding(values, floor)
     q = rigid_fields(points)
     rigid = classify_rigid(q, vectors)
     info = dict(info, zero_energy_modes=int(np.count_nonzero(values == 0.0)),
@@ -355,7 +362,7 @@ def gaussian_modes(points: np.ndarray, sigma: float, material: Material,
     # 250-350 rows on both numpy/scipy stacks; a subset: lowest_eigh.
     values, Y = (eigh(restricted, driver="evd") if wanted == size
                  else lowest_eigh(np.asfortranarray(restricted), wanted))
-    values = zero_rounding(values)
+    values = zero_rounding(values, float(np.max(np.diag(restricted))) if size else 0.0)
     padded = np.zeros((rank + Y.shape[0], values.size), order="F")     # [0; Y], column-major
     padded[rank:] = Y
     Z = _reflect(h, tau, padded, "N")
@@ -516,6 +523,7 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None, dense: bool 
     n, dim = points.shape
     N = n * dim
     count = N if count is None else int(min(max(count, 1), N))
+    floor = _diagonal_quotient(K, M)
     if dense or N <= DENSE_DOF_LIMIT or count > N // 4:
         subset = None if count == N else [0, count - 1]
         # Column-major copies that LAPACK overwrites: no second, transposing copy of each
@@ -533,5 +541,14 @@ def truss_modes(points: np.ndarray, K, M, count: int | None = None, dense: bool 
         vectors = np.stack([W @ Y[a::dim] for a in range(dim)], axis=1)
         return _finish(points, values, vectors, dict(
             solver=f"Rayleigh-Ritz on a {size}-function partition-of-unity basis, shift-invert eigsh",
-            dof=N))
-    return _finish(points, values, vecs.reshape(n, dim, -1), dict(solver=solver, dof=N))
+            dof=N), floor)
+    return _finish(points, values, vecs.reshape(n, dim, -1), dict(solver=solver, dof=N), floor)
+
+
+def _diagonal_quotient(K, M) -> float:
+    """max_i K_ii / M_ii over the degrees of freedom with mass (sparse K, M): the Rayleigh
+    quotient of a unit vector, a lower bound of the pencil's largest eigenvalue (see
+    :func:`zero_rounding`)."""
+    k, m = K.diagonal(), M.diagonal()
+    mass = m > 0
+    return float(np.max(k[mass] / m[mass])) if np.any(mass) else 0.0

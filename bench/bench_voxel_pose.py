@@ -1,17 +1,24 @@
-"""Pose invariance on voxel-face surfaces: a segmentation exported without smoothing.
+"""Pose invariance on segmentations exported from one image grid.
 
     python bench/bench_voxel_pose.py [--turn DEG]
 
 A mask's boundary taken voxel face by voxel face (each face square split into two triangles) has
 exact ties everywhere: flat patches, right-angle edges between faces of one area, grid-aligned
-points.  Two ellipsoidal masks on one grid (semi-axes 4.4, 5.3, 7.5 and 4.6, 5.2, 7.0 voxels) are
-(and a smaller pair, 3.1, 3.7, 5.2 and 3.2, 3.6, 4.9 voxels) are
-matched with :func:`modalmorph.match` (default options, each element) in the grid's pose and with
-both turned by ``--turn`` degrees about one axis; printed per element: the largest distance between
-the turned pair's matched positions (turned back) and the unturned ones, over the target's
-bounding-box diagonal (a pose-invariant matcher gives rounding-level figures), the fitted turn
-of the unturned match, and the CPU seconds.  Bars refuse such a surface (a vertex inside a flat
-patch is a mechanism); the error is printed.
+points; two masks on one grid share that lattice, so many vertices of one land exactly on
+vertices of the other.  Two pairs of ellipsoidal masks on one grid (semi-axes 4.4, 5.3, 7.5 and
+4.6, 5.2, 7.0 voxels; 3.1, 3.7, 5.2 and 3.2, 3.6, 4.9) are matched with :func:`modalmorph.match`
+(default options, each element) in the grid's pose and with both turned by ``--turn`` degrees
+about one axis; printed per element: the largest distance between the turned pair's matched
+positions (turned back) and the unturned ones, over the target's bounding-box diagonal (a
+pose-invariant matcher gives rounding-level figures), the fitted turn of the unturned match,
+and the CPU seconds.  Bars refuse such a surface (a vertex inside a flat patch is a mechanism);
+the error is printed.
+
+With VTK, the same masks' marching-cubes surfaces (``vtkDiscreteMarchingCubes``, as exported,
+and smoothed by ``vtkWindowedSincPolyDataFilter``) and three pairs of elliptical masks on one
+pixel grid traced by ``vtkMarchingSquares`` are matched and morphed (:func:`modalmorph.morph`,
+default options) in both poses: the matched positions' and the frames' largest move, and whether
+both morphs settled at the same time.
 """
 from __future__ import annotations
 
@@ -81,6 +88,102 @@ def main() -> None:
     print("|---|---|---|---|---|")
     for axes in PAIRS:
         _pair_rows(*(voxel_surface(ellipsoid(a)) for a in axes), R)
+    try:
+        import vtkmodules.vtkFiltersCore  # noqa: F401
+    except ImportError:
+        print("\nno VTK here: the marching-cubes and marching-squares pairs are left out")
+        return
+    print("\n| pair | vertices | element | match moved / diagonal | frames moved / diagonal | "
+          "same settling time |")
+    print("|---|---|---|---|---|---|")
+    for smooth in (False, True):
+        for axes in PAIRS:
+            source, target = (marching_cubes(ellipsoid(a), smooth) for a in axes)
+            _morph_rows("marching cubes" + (", smoothed" if smooth else ""), source, target, R)
+    a = np.radians(args.turn)
+    R2 = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    for axes in CONTOUR_PAIRS:
+        source, target = (marching_squares(ellipse(a, c)) for a, c in zip(axes, CONTOUR_CENTRES))
+        _morph_rows("marching squares", source, target, R2)
+
+
+#: Semi-axes (pixels) of the source and target masks of each contour pair, tilted 0.3 rad, on
+#: one 40 x 44 pixel grid, about :data:`CONTOUR_CENTRES` (off the pixel centres).
+CONTOUR_PAIRS = (((14.0, 9.0), (12.5, 8.2)), ((10.0, 7.0), (9.6, 6.4)), ((15.0, 14.0), (13.0, 13.2)))
+CONTOUR_CENTRES = ((19.3, 21.6), (19.7, 21.2))
+
+
+def ellipse(axes, centre, grid=(40, 44), tilt=0.3) -> np.ndarray:
+    """The pixels of a grid of shape ``grid`` inside the ellipse of semi-axes ``axes`` about
+    ``centre``, its first axis turned by ``tilt`` radians (pixel (i, j) at the point (i, j))."""
+    x, y = (g - c for g, c in zip(np.indices(grid).astype(np.float64), centre))
+    u = np.cos(tilt) * x + np.sin(tilt) * y
+    v = -np.sin(tilt) * x + np.cos(tilt) * y
+    return (u / axes[0]) ** 2 + (v / axes[1]) ** 2 <= 1.0
+
+
+def _image(mask: np.ndarray):
+    """A vtkImageData of a boolean grid (0 / 1 point scalars; 2D grids one slice thick)."""
+    from vtkmodules.util.numpy_support import numpy_to_vtk
+    from vtkmodules.vtkCommonDataModel import vtkImageData
+    image = vtkImageData()
+    image.SetDimensions(*(mask.shape + (1,) * (3 - mask.ndim)))
+    image.GetPointData().SetScalars(numpy_to_vtk(mask.astype(np.float32).ravel(order="F"), deep=True))
+    return image
+
+
+def marching_cubes(mask: np.ndarray, smooth: bool) -> mm.Shape:
+    """The boundary of a 3D mask by vtkDiscreteMarchingCubes, optionally smoothed (15 iterations
+    of vtkWindowedSincPolyDataFilter, pass band 0.1)."""
+    from vtkmodules.vtkFiltersCore import vtkWindowedSincPolyDataFilter
+    from vtkmodules.vtkFiltersGeneral import vtkDiscreteMarchingCubes
+    from modalmorph.io.vtkio import shape_from_polydata
+    cubes = vtkDiscreteMarchingCubes()
+    cubes.SetInputData(_image(mask))
+    cubes.GenerateValues(1, 1, 1)
+    last = cubes
+    if smooth:
+        last = vtkWindowedSincPolyDataFilter()
+        last.SetInputConnection(cubes.GetOutputPort())
+        last.SetNumberOfIterations(15)
+        last.SetPassBand(0.1)
+    last.Update()
+    return shape_from_polydata(last.GetOutput())
+
+
+def marching_squares(mask: np.ndarray) -> mm.Shape:
+    """The boundary of a 2D mask by vtkMarchingSquares at 0.5, joined into one closed polyline
+    (vtkStripper)."""
+    from vtkmodules.vtkFiltersCore import vtkMarchingSquares, vtkStripper
+    from modalmorph.io.vtkio import shape_from_polydata
+    squares = vtkMarchingSquares()
+    squares.SetInputData(_image(mask))
+    squares.SetValue(0, 0.5)
+    strip = vtkStripper()
+    strip.SetInputConnection(squares.GetOutputPort())
+    strip.JoinContiguousSegmentsOn()
+    strip.Update()
+    return shape_from_polydata(strip.GetOutput(), dim=2)
+
+
+def _morph_rows(label: str, source: mm.Shape, target: mm.Shape, R: np.ndarray) -> None:
+    """One row per element: the pair matched and morphed in its pose and turned by R."""
+    def turned(shape: mm.Shape) -> mm.Shape:
+        return mm.Shape(shape.points @ R.T, lines=shape.lines, polys=shape.polys)
+
+    diag = bbox_diagonal(target.points)
+    for element in ("sclaroff", "axial"):
+        try:
+            m0, m1 = mm.morph(source, target, element=element), mm.morph(turned(source), turned(target),
+                                                                          element=element)
+        except mm.ModalMorphError as why:
+            print(f"| {label} | {source.n} → {target.n} | {element} | refused: {str(why)[:70]}… | | |")
+            continue
+        matched = np.linalg.norm(m1.match.positions @ R - m0.match.positions, axis=1).max()
+        frames = np.linalg.norm(np.asarray(m1.frames) @ R - np.asarray(m0.frames), axis=2).max()
+        same = bool(np.allclose(m0.times, m1.times, rtol=1e-12, atol=0.0))
+        print(f"| {label} | {source.n} → {target.n} | {element} | {matched / diag:.1e} | "
+              f"{frames / diag:.1e} | {'yes' if same else 'no'} |", flush=True)
 
 
 def _pair_rows(source: mm.Shape, target: mm.Shape, R: np.ndarray) -> None:

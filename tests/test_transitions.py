@@ -41,6 +41,24 @@ def _options(config, S):
     return opts
 
 
+@pytest.mark.parametrize("element", ["sclaroff", "axial"])
+def test_a_morph_turned_45_degrees_is_the_same_morph_turned(element):
+    """Issue 10's dimpled contour and its target, both turned 45 degrees: the same time steps and
+    the same frames, turned.  The settle tolerance was relative to the target's axis-aligned
+    bounding-box diagonal, 1.6 % larger in the turned pose here: enough for Sclaroff's element
+    to settle a step earlier, which moved every frame's time (on two marching-squares masks on
+    one pixel grid, frames moved by 5e-4 of the diagonal mid-morph)."""
+    S, T = dimpled_pair()
+    a = np.deg2rad(45.0)
+    R = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+    base = mm.morph(S, T, element=element)
+    turned = mm.morph(Shape(S.points @ R.T, lines=S.lines), Shape(T.points @ R.T, lines=T.lines),
+                      element=element)
+    np.testing.assert_allclose(turned.times, base.times, rtol=1e-12)
+    moved = np.linalg.norm(np.asarray(turned.frames) @ R - np.asarray(base.frames), axis=2)
+    assert moved.max() < 1e-8 * diagonal(T.points), moved.max()
+
+
 def test_the_fold_measure_ignores_a_turn_of_the_whole_surface(surface_pair):
     """The tests' own fold count: a frame turned as a whole by 150 degrees folds nothing (compared
     unturned, most normals would face away), and a vertex pushed across its triangle's opposite

@@ -568,8 +568,9 @@
         <DoubleRangeDomain name="range" min="0" max="0.999"/>
         <Documentation>
           The morph has settled once every vertex is proven to stay within Tolerance times the
-          target's bounding-box diagonal of the final shape (position and velocity of every
-          mode); 0 runs all the steps.
+          target's size of the final shape (position and velocity of every mode; the size is
+          2 sqrt(dim) times the target's RMS distance from its centroid, which does not change
+          as the shape turns); 0 runs all the steps.
         </Documentation>
       </DoubleVectorProperty>
 
@@ -925,8 +926,9 @@
         <DoubleRangeDomain name="range" min="0" max="0.999"/>
         <Documentation>
           The morph has settled once every vertex is proven to stay within Tolerance times the
-          target's bounding-box diagonal of the final shape (position and velocity of every
-          mode); 0 runs all the steps.
+          target's size of the final shape (position and velocity of every mode; the size is
+          2 sqrt(dim) times the target's RMS distance from its centroid, which does not change
+          as the shape turns); 0 runs all the steps.
         </Documentation>
       </DoubleVectorProperty>
 

@@ -41,8 +41,17 @@ def mean_spacing(points: np.ndarray) -> float:
 
 
 def bbox_diagonal(points: np.ndarray) -> float:
-    """Length of the diagonal of the axis-aligned bounding box."""
+    """Length of the diagonal of the axis-aligned bounding box (it changes as the shape turns:
+    a measure to report against, not to decide with; see :func:`turn_free_diagonal`)."""
     return float(np.linalg.norm(points.max(axis=0) - points.min(axis=0)))
+
+
+def turn_free_diagonal(frame: Frame, dim: int) -> float:
+    """2 sqrt(dim) x a shape's RMS distance from its centroid (``frame`` its :func:`frame_of`),
+    in its unit: the bounding-box diagonal of a circle (2D) or sphere (3D) of that RMS radius, a
+    size that, unlike the box's own diagonal, does not change as the shape turns, so a tolerance
+    relative to it stops the same step in any pose."""
+    return 2.0 * math.sqrt(dim) * frame.scale
 
 
 @dataclass(frozen=True)

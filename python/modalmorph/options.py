@@ -88,8 +88,10 @@ class Options:
         (or steps x dt when it does not settle), each the exact solution at its time.
     tol : float
         The morph has settled once the stop test proves every vertex within tol x the target's
-        bounding-box diagonal of the final shape for all later times (position and velocity of
-        every mode); 0 runs all the steps.
+        size of the final shape for all later times (position and velocity of every mode); the
+        size is 2 sqrt(dim) x the target's RMS distance from its centroid, the bounding-box
+        diagonal of a circle or sphere of that RMS radius (the box's own diagonal changes as the
+        shape turns, and turned pairs settled a step apart); 0 runs all the steps.
     dim : int or None
         Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
     scale : {'auto', 'dense', 'reduced'}

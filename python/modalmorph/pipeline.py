@@ -20,7 +20,7 @@ from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
-from .geometry import Frame, bbox_diagonal, fit_similarity, frame_of, mean_spacing
+from .geometry import Frame, fit_similarity, frame_of, mean_spacing, turn_free_diagonal
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import GaussianProblem, Modes, gaussian_modes, gaussian_problem, truss_modes
 from .materials import Material
@@ -585,7 +585,8 @@ def _transition(models: _Models, result: Match, mm: ModalMatch, opts: Options, p
         fitted = _fit_goals(models, result, mm, opts, body)
     fit, radius = fitted
     sol = motion(body, fit, opts.k, tuple(opts.damping), opts.dt, opts.steps, opts.frames, opts.cx,
-                 opts.cv, opts.tol * bbox_diagonal(T.points) / f1.scale, reduced=models.nodes1 is not None)
+                 opts.cv, opts.tol * turn_free_diagonal(models.frame2, T.dim) / f1.scale,
+                 reduced=models.nodes1 is not None)
     frames = f1.undo(sol.frames)
     if not np.all(np.isfinite(frames)):
         raise ModalMorphError("the integration produced non-finite shapes; lower k or dt")

@@ -105,6 +105,20 @@ def test_bad_parameters_exit_2_with_one_line(files, tmp_path, args, text):
     assert not (tmp_path / "x.pvd").exists()
 
 
+def test_python_dash_m_modalmorph_is_the_command_line_tool(files, tmp_path):
+    """``python -m modalmorph`` runs the same tool as the ``modalmorph`` script: its usage line,
+    and a match written from it."""
+    env = dict(os.environ, PYTHONPATH=str(Path(modalmorph.__file__).parents[1]))
+    usage = subprocess.run([sys.executable, "-m", "modalmorph", "--help"], capture_output=True,
+                           text=True, env=env)
+    assert usage.returncode == 0 and usage.stdout.startswith("usage: modalmorph ")
+    out = tmp_path / "m.vtp"
+    proc = subprocess.run([sys.executable, "-m", "modalmorph", "match", *map(str, files), "-o",
+                           str(out), "--quiet"], capture_output=True, text=True, env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert out.stat().st_size > 0
+
+
 def test_missing_and_empty_files_exit_2(tmp_path, files):
     empty = tmp_path / "empty.csv"
     empty.write_text("")

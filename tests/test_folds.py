@@ -142,8 +142,9 @@ def test_a_collapsed_goal_triangle_is_folded_whatever_its_rounding(seed, far):
 
 def test_relaxation_stops_once_it_no_longer_lowers_the_flips():
     """A relaxation that cannot lower the flipped triangles (a target that projects every relaxed
-    goal onto one point, so the relaxed triangles collapse) stops after RELAX_PATIENCE steps, not
-    RELAX_STEPS, and keeps the goals with the fewest flips: the given ones."""
+    goal onto one point, so the relaxed triangles collapse) stops after RELAX_PATIENCE steps of the
+    shape-preserving Laplacian and as many of the umbrella one, not RELAX_STEPS, and keeps the
+    goals with the fewest flips: the given ones."""
     from modalmorph.correspond import foldfree
     source = _ellipsoid(300, (1.0, 1.0, 1.0))
     tri = source.triangles()
@@ -161,7 +162,7 @@ def test_relaxation_stops_once_it_no_longer_lowers_the_flips():
             return CellLocator(goals[:1]).query(np.repeat(goals[:1], len(points), axis=0))
 
     out = unfolded_on_surface(source.points, tri, goals, Stuck())
-    assert Stuck.calls == foldfree.RELAX_PATIENCE < foldfree.RELAX_STEPS
+    assert Stuck.calls == 2 * foldfree.RELAX_PATIENCE < foldfree.RELAX_STEPS
     assert np.array_equal(out, goals)
 
 

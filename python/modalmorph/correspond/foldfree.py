@@ -280,6 +280,7 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
     region = np.zeros(n, dtype=bool)
     x, best, fewest = goals.copy(), goals.copy(), int(np.count_nonzero(bad))
     since = 0                                          # steps since the fewest was lowered
+    umbrella = False
     for _ in range(RELAX_STEPS):
         grow = np.zeros(n, dtype=bool)
         grow[triangles[bad].ravel()] = True
@@ -293,6 +294,17 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
         since += 1
         if count < fewest:
             best, fewest, since = x.copy(), count, 0
-        if not count or since == RELAX_PATIENCE:
+        if not count:
             break
+        if since == RELAX_PATIENCE:
+            if umbrella:
+                break
+            # Stalled: the source's edge vectors rebuild a sliver that the target's creases turn
+            # over (a decimated label surface's thin triangle, its longest side squared 11.6 times
+            # its area against the median's 2.6, projected across a fold of the target).  Go on from the fewest met with the umbrella
+            # Laplacian (each vertex to its neighbours' mean, projected), which evens out the
+            # region's triangles instead.
+            umbrella, pull, since = True, np.zeros_like(pull), 0
+            x = best.copy()
+            bad = flipped(turned, oriented, x, triangles, scale)
     return best

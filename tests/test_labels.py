@@ -317,6 +317,57 @@ def test_cli_morphs_two_label_images(tmp_path):
     assert len(ET.parse(out).getroot().findall("./Collection/DataSet")) == report["frames"]["count"]
 
 
+def _phase_masks(semi_axes, size=(30, 34, 46)):
+    """(nk, nj, ni) uint8 masks (label 3) of ellipsoids of the given semi-axes (voxels) about one
+    point off the voxel centres: cardiac phases segmented on one image grid."""
+    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in size], indexing="ij"), -1).astype(float)
+    centre = np.array([6.3, 6.8, 8.4]) * 30 / 14
+    return [(np.sum(((ijk - centre) / (np.asarray(a) * 30 / 14)) ** 2, -1) <= 1.0)
+            .astype(np.uint8).transpose(2, 1, 0) * 3 for a in semi_axes]
+
+
+#: Semi-axes of ED, mid-systole and ES, in units of 14 / 30 voxels (bench/bench_voxel_pose.py's
+#: masks on a grid 30 / 14 times as fine).
+PHASES = ((4.6, 5.3, 7.5), (4.3, 5.0, 7.2), (3.9, 4.6, 6.8))
+PHASE_AFFINE = np.array([[1.3, 0, 0, -20.0], [0, 1.3, 0, -30.0], [0, 0, 2.5, 10.0], [0, 0, 0, 1.0]])
+
+
+def test_decimated_label_surfaces_match_without_a_flipped_goal(tmp_path):
+    """ED and mid-systole masks on one grid, extracted with the defaults (surface nets, smoothing,
+    decimation to 800 vertices): a thin triangle of the decimated ED surface (area 0.16 of the
+    median; longest side squared 11.6 times its area, the median triangle's 2.6) had its goal flipped across a fold of the target, and
+    the shape-preserving relaxation rebuilt it flipped at every step; the umbrella Laplacian that
+    follows a stalled relaxation evens it out (foldfree.unfolded_on_surface)."""
+    from modalmorph.dynamics.quality import flipped_triangles
+    shapes = []
+    for name, lab in zip(("ed", "mid"), _phase_masks(PHASES[:2])):
+        write_vti(tmp_path / f"{name}.vti", lab, PHASE_AFFINE)
+        shapes.append(surface_from_labels(tmp_path / f"{name}.vti").shape)
+    S, T = shapes
+    assert S.n > 800 and T.n > 800
+    m = mm.match(S, T)
+    assert flipped_triangles(m.positions, S.points, S.triangles()) == 0
+
+
+def test_cli_sequence_through_label_images(tmp_path):
+    """``modalmorph sequence`` takes one label image per phase (ED, mid-systole, ES, periodic):
+    the collection passes through every keyframe, and each extraction is in the report."""
+    paths = []
+    for name, lab in zip(("ed", "mid", "es"), _phase_masks(PHASES)):
+        paths.append(tmp_path / f"{name}.vti")
+        write_vti(paths[-1], lab, PHASE_AFFINE)
+    out = tmp_path / "cycle.pvd"
+    assert main(["sequence", *map(str, paths), "--periodic", "-o", str(out), "--quiet",
+                 "--target-vertices", "120", "--frames-per-segment", "4"]) == 0
+    report = json.loads(out.with_suffix(".json").read_text())
+    assert report["keyframe_times"] == [0.0, 1.0, 2.0, 3.0]
+    assert max(report["keyframe_mean_distance"]) <= 0.01
+    extracted = report["inputs"]["keyframe_labels"]
+    assert [e["label"] for e in extracted] == [3, 3, 3]
+    assert all(e["steps"]["decimation"]["target_vertices"] == 120 for e in extracted)
+    assert len(ET.parse(out).getroot().findall("./Collection/DataSet")) == 13
+
+
 def test_cli_label_errors_exit_2(tmp_path, capsys):
     nib = pytest.importorskip("nibabel")
     lab, _ = two_labels(affine())

@@ -149,12 +149,13 @@ def build_parser() -> argparse.ArgumentParser:
                        description="One morph through keyframes K0 K1 ... Kn (e.g. cardiac phases), "
                        "on K0's mesh throughout; keyframe i is at time i (OUT.json: keyframe_times).")
     q.add_argument("keyframes", type=Path, nargs="+", help="keyframe shapes (.vtp .vtk .stl .ply .obj "
-                   ".csv .txt), at least 2")
+                   ".csv .txt) or label images (.nii .nii.gz .nrrd .nhdr .mha .mhd .vti), at least 2")
     q.add_argument("-o", "--output", type=Path, required=True, help="output collection (.pvd)")
     q.add_argument("--periodic", action="store_true", help="return from the last keyframe to K0")
     q.add_argument("--frames-per-segment", type=int, default=None, metavar="N",
                    help="frames each segment adds (keyframe i is frame i N) [default: frames - 1]")
     q.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_label_options(q)
     add_engine_options(q)
     d = sub.add_parser("demo", help="morph the embedded Sunnybrook LV contours and draw pictures")
     d.add_argument("-o", "--output", type=Path, default=Path("modalmorph-demo"),
@@ -200,7 +201,7 @@ def _run(argv: list[str] | None) -> int:
                                label_kwargs(args))
         elif args.command == "sequence":
             commands.run_sequence(args.keyframes, args.output, engine_kwargs(args), progress,
-                                  args.periodic, args.frames_per_segment)
+                                  args.periodic, args.frames_per_segment, label_kwargs(args))
         elif args.command == "batch":
             from .cohort import run_batch_command
             return run_batch_command(args, progress)

@@ -23,12 +23,13 @@ DEMO_CASE = ("SC-HF-I-07", 3)
 DEMO_STRIDE = 4
 
 
-def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
-    """Both inputs as polydata and Shapes; label images are extracted first (their extraction
-    reports are returned too, None for surface files)."""
+def _read_inputs(paths: list, names: list, dim, labels: dict | None = None):
+    """Every input as polydata and a Shape named ``names[i]``; label images are extracted first
+    (:func:`modalmorph.io.labels.surface_from_labels` with ``labels``) and must share one world
+    space; their extraction reports are returned too (None for surface files)."""
     from ..io.labels import is_label_image, surface_from_labels
     read, infos = [], []
-    for path, name in ((source, "source"), (target, "target")):
+    for path in paths:
         if is_label_image(path):
             s = surface_from_labels(path, **(labels or {}))
             read.append(s.polydata)
@@ -38,10 +39,16 @@ def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
             infos.append(None)
     spaces = {i["space"] for i in infos if i is not None}
     if len(spaces) > 1:
-        raise ModalMorphError(f"the source and target label images are in different world spaces "
-                              f"({' and '.join(sorted(spaces))}); convert one so both use the same")
-    return (read[0], read[1], shape_from_polydata(read[0], dim, "source"),
-            shape_from_polydata(read[1], dim, "target"), infos)
+        raise ModalMorphError(f"the label images are in different world spaces "
+                              f"({' and '.join(sorted(spaces))}); convert them so all use the same")
+    return read, [shape_from_polydata(pd, dim, name) for pd, name in zip(read, names)], infos
+
+
+def _read_pair(source: Path, target: Path, dim, labels: dict | None = None):
+    """Both inputs as polydata and Shapes (:func:`_read_inputs`), and the label images'
+    extraction reports."""
+    pds, shapes, infos = _read_inputs([source, target], ["source", "target"], dim, labels)
+    return pds[0], pds[1], shapes[0], shapes[1], infos
 
 
 def run_match(source: Path, target: Path, output: Path, options: dict, progress,
@@ -108,36 +115,40 @@ def _stage_morph(out: OutputSet, source: Path, target: Path, output: Path, optio
 
 
 def run_sequence(keyframes: list, output: Path, options: dict, progress, periodic: bool = False,
-                 frames_per_segment: int | None = None):
+                 frames_per_segment: int | None = None, labels: dict | None = None):
     """``modalmorph sequence``: OUT.pvd through every keyframe on the first one's mesh, and
     OUT.json with ``keyframe_times`` and the per-frame and per-segment reports (one output set:
-    checked before the work, switched in together)."""
+    checked before the work, switched in together).  Keyframes may be label images (one per
+    phase, all in one world space; ``labels``: :func:`modalmorph.io.labels.surface_from_labels`
+    options), each extraction reported under ``inputs.keyframe_labels`` (None for surface files)."""
     if output.suffix.lower() != ".pvd":
         raise ModalMorphError(f"{output}: write the sequence as a .pvd collection")
     make_options(**options)
     with pvd_outputs(output, inputs=tuple(keyframes), extra=(output.with_suffix(".json"),)) as out:
-        found = _stage_sequence(out, keyframes, output, options, progress, periodic, frames_per_segment)
+        found = _stage_sequence(out, keyframes, output, options, progress, periodic,
+                                frames_per_segment, labels)
         out.commit()
     return found
 
 
 def _stage_sequence(out: OutputSet, keyframes: list, output: Path, options: dict, progress,
-                    periodic: bool, frames_per_segment: int | None):
+                    periodic: bool, frames_per_segment: int | None, labels: dict | None = None):
     """Morph through ``keyframes`` and write the collection ``output`` and its report into the
     open set ``out``; returns the sequence and the keyframe shapes."""
     from ..io.report import sequence_report
     from ..io.vtkio import sequence_frame
     from ..sequence import sequence
-    pds = [read_polydata(path) for path in keyframes]
-    shapes = [shape_from_polydata(pd, options.get("dim"), f"keyframe {i} ({path})")
-              for i, (pd, path) in enumerate(zip(pds, keyframes))]
+    pds, shapes, infos = _read_inputs(keyframes, [f"keyframe {i} ({path})" for i, path in enumerate(keyframes)],
+                                      options.get("dim"), labels)
     seq = sequence(shapes, periodic=periodic, frames_per_segment=frames_per_segment,
                    progress=progress, **options)
     locators: dict = {}
     stage_pvd(out, output, [sequence_frame(pds[0], seq, t, locators) for t in seq.times], seq.times)
     path = output.with_suffix(".json")
-    write_text(out.path(path.name), json_text(sequence_report(seq, list(keyframes), [s.n for s in shapes])),
-               path)
+    report = sequence_report(seq, list(keyframes), [s.n for s in shapes])
+    if any(info is not None for info in infos):
+        report["inputs"]["keyframe_labels"] = infos
+    write_text(out.path(path.name), json_text(report), path)
     return seq, shapes
 
 

@@ -1,5 +1,5 @@
 """Command-line arguments for label-image inputs (``--label``, ``--target-vertices``, ...), shared by
-``modalmorph match``, ``morph`` and ``batch``."""
+``modalmorph match``, ``morph``, ``sequence`` and ``batch``."""
 from __future__ import annotations
 
 import argparse

@@ -16,6 +16,7 @@ import modalmorph as mm
 from modalmorph import synthetic
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+from modalmorph.geometry import frame_of, turn_free_diagonal
 from modalmorph.options import OPTION_NAMES, make_options
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -186,16 +187,17 @@ def test_very_unlike_samplings_are_refused_with_the_fix():
 def test_converged_means_the_last_frame_is_within_tol_of_its_goals(seed, fraction, steps, dt, k,
                                                                    damping, tol, element):
     """The engine's own claim checked on its output: ``converged`` only when every vertex of the
-    last frame is within tol x the target's diagonal of where it is pulled to."""
+    last frame is within tol x the target's size (2 sqrt(2) x its RMS radius, what ``tol`` is
+    relative to) of where it is pulled to."""
     pair = synthetic.contour_pair(30, 26, seed=seed)
     out = _api_outcome(lambda: mm.morph(pair.source, pair.target, modes_fraction=fraction, steps=steps,
                                         dt=dt, k=k, damping=damping, tol=tol, element=element))
     if isinstance(out, mm.ModalMorphError):
         return
     gap = np.linalg.norm(out.frames[-1] - out.targets, axis=1).max()
-    diag = np.linalg.norm(np.ptp(pair.target.points, axis=0))
+    size = turn_free_diagonal(frame_of(pair.target.points), 2)
     if out.metrics["converged"]:
-        assert gap <= tol * diag * (1 + 1e-9), (gap / diag, tol)
+        assert gap <= tol * size * (1 + 1e-9), (gap / size, tol)
 
 
 def test_a_morph_stopped_early_is_not_converged():
@@ -229,6 +231,30 @@ def _voxel_block(size):
     n = size + 1
     assert block.n == n ** 3 - (n - 2) ** 3
     return block
+
+
+def test_axial_surface_of_two_parts_is_named_a_mechanism_of_disconnected_parts():
+    """Two closed surfaces in one polydata (an inner and an outer wall): bars along each one's
+    edges leave the two free to move against each other.  The error says so and names the fixes,
+    instead of suggesting quads or flat patches; Sclaroff's element, which couples every node,
+    morphs the pair."""
+    from scipy.spatial import ConvexHull
+
+    def nested(n1, n2, scale):
+        i = [np.arange(n) + 0.5 for n in (n1, n2)]
+        z = [1 - 2 * k / n for k, n in zip(i, (n1, n2))]
+        u = [np.column_stack([np.sqrt(1 - zz ** 2) * np.cos(np.pi * (1 + 5 ** 0.5) * k),
+                              np.sqrt(1 - zz ** 2) * np.sin(np.pi * (1 + 5 ** 0.5) * k), zz])
+             for k, zz in zip(i, z)]
+        tris = np.vstack([ConvexHull(u[0]).simplices, ConvexHull(u[1]).simplices + n1])
+        return mm.Shape(np.vstack([u[0] * [20, 16, 30], u[1] * [30, 25, 40]]) * scale, polys=tuple(tris))
+
+    S, T = nested(150, 200, 1.0), nested(140, 180, 0.9)
+    out = _api_outcome(lambda: mm.match(S, T, element="axial"))
+    assert isinstance(out, mm.ModalMorphError)
+    assert "2 disconnected parts" in str(out) and "Connectivity" in str(out) and "sclaroff" in str(out)
+    m = mm.morph(S, T, element="sclaroff")
+    assert np.mean(m.match.target_index[:150] < 140) > 0.95 and np.all(m.match.target_index[150:] >= 140)
 
 
 def test_axial_voxel_surface_names_its_flat_patches_and_the_fixes():

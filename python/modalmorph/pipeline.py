@@ -14,7 +14,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .cells import CellLocator
-from .fem.axial import bar_edges, bar_matrices
+from .fem.axial import bar_edges, bar_matrices, bar_parts
 from .correspond.candidates import DENSE_AFFINITY_LIMIT, candidate_match
 from .dynamics.energy import modal_energy, stiffness_energy
 from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
@@ -144,7 +144,8 @@ def _modes(shape: Shape, X: np.ndarray, opts: Options, sigma: Optional[float],
     K, M = bar_matrices(X, edges, material, opts.mass)
     modes = (truss_modes(X, K, M, count=count, dense=True) if plan.modes is None
              else truss_modes(X, K, M, count=plan.modes))
-    modes = replace(modes, info=dict(modes.info, bars=int(len(edges))))
+    modes = replace(modes, info=dict(modes.info, bars=int(len(edges)),
+                                     bar_parts=bar_parts(X.shape[0], edges)))
     return modes, (K, M)
 
 
@@ -161,6 +162,14 @@ def check_stiff(modes: Modes, role: str, element: str) -> None:
     frequencies are set by that eigenvalue, so it would otherwise divide by zero."""
     values = modes.values
     first = values[modes.elastic[0]] if modes.elastic.size else 0.0
+    parts = int(modes.info.get("bar_parts", 1))
+    if parts > 1:
+        raise ModalMorphError(
+            f"the {role}'s {element} model is a mechanism: its mesh has {parts} disconnected parts, "
+            "and bars along its edges cannot hold them together (each moves freely against the "
+            "others); use element='sclaroff', whose element couples every node, or keep one part "
+            "(vtkPolyDataConnectivityFilter, ParaView: Connectivity; label images: the default "
+            "largest component)")
     if not first > 1e-10 * float(np.max(np.abs(values))):
         fix = ("bars on an open mesh, on a mesh of quads or on flat patches (a vertex whose bars "
                "all lie in one plane moves off it freely, as on a voxel-face surface exported "

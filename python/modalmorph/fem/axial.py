@@ -140,6 +140,14 @@ def bar_edges(shape: Shape) -> np.ndarray:
     return unique_edges(np.concatenate([shape.edges(), hinge_edges(shape.triangles())]))
 
 
+def bar_parts(n: int, edges: np.ndarray) -> int:
+    """Connected parts of the truss of n nodes joined by ``edges`` (m, 2): more than one is a
+    mechanism, the parts moving rigidly against each other at no strain energy."""
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return int(connected_components(graph, directed=False)[0])
+
+
 def bar_matrices(points: np.ndarray, edges: np.ndarray, material: Material,
                  mass: str = "consistent") -> tuple[csr_matrix, csr_matrix]:
     """Sparse stiffness and mass of a truss, node-major dof (x0, y0, [z0,] x1, ...).

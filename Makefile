@@ -8,7 +8,8 @@ PY := $(VENV)/bin/python
 CORE_TESTS := tests/test_gaussian.py tests/test_axial.py tests/test_modes.py tests/test_matching.py \
               tests/test_dynamics.py tests/test_morph.py tests/test_inputs.py tests/test_scale.py \
               tests/test_fuzz_api.py \
-              tests/test_transitions.py tests/test_refine.py tests/test_morpher.py tests/test_threads.py
+              tests/test_transitions.py tests/test_refine.py tests/test_morpher.py tests/test_threads.py \
+              tests/test_plane.py
 
 .PHONY: demo test test-pip test-debian test-paraview test-slicer test-mutation bench clean
 

@@ -22,7 +22,9 @@ GOOD = np.column_stack([np.cos(np.linspace(0, 6, 20)), np.sin(np.linspace(0, 6, 
 ])
 def test_bad_shapes(bad, message):
     with pytest.raises(ModalMorphError, match=message):
-        mm.match(bad, bad if message == "one plane" else GOOD)
+        # A planar 3D source needs a target in its plane (then the pair is matched in it,
+        # tests/test_plane.py): here one on another plane.
+        mm.match(bad, np.column_stack([GOOD, -GOOD.sum(axis=1)]) if message == "one plane" else GOOD)
 
 
 def test_two_d_and_three_d_mixed():

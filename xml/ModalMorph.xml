@@ -165,8 +165,10 @@
           <Entry value="3" text="3D"/>
         </EnumerationDomain>
         <Documentation>
-          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
-          shapes onto their x, y plane; 3D treats them as surfaces.
+          Auto infers the dimension (an input with constant z is a 2D contour; two contours on one
+          oblique plane are morphed in that plane, the outputs in world coordinates); 2D does the
+          same, or projects both shapes onto x, y when they share no plane; 3D treats them as
+          surfaces.
         </Documentation>
       </IntVectorProperty>
 
@@ -421,8 +423,10 @@
           <Entry value="3" text="3D"/>
         </EnumerationDomain>
         <Documentation>
-          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
-          shapes onto their x, y plane; 3D treats them as surfaces.
+          Auto infers the dimension (an input with constant z is a 2D contour; two contours on one
+          oblique plane are morphed in that plane, the outputs in world coordinates); 2D does the
+          same, or projects both shapes onto x, y when they share no plane; 3D treats them as
+          surfaces.
         </Documentation>
       </IntVectorProperty>
 
@@ -779,8 +783,10 @@
           <Entry value="3" text="3D"/>
         </EnumerationDomain>
         <Documentation>
-          Auto infers the dimension (an input with constant z is a 2D contour); 2D projects both
-          shapes onto their x, y plane; 3D treats them as surfaces.
+          Auto infers the dimension (an input with constant z is a 2D contour; two contours on one
+          oblique plane are morphed in that plane, the outputs in world coordinates); 2D does the
+          same, or projects both shapes onto x, y when they share no plane; 3D treats them as
+          surfaces.
         </Documentation>
       </IntVectorProperty>
 

@@ -93,7 +93,10 @@ class Options:
         diagonal of a circle or sphere of that RMS radius (the box's own diagonal changes as the
         shape turns, and turned pairs settled a step apart); 0 runs all the steps.
     dim : int or None
-        Force 2 or 3; None infers it (3D input with constant z is a 2D contour).
+        Force 2 or 3; None infers it (3D input with constant z is a 2D contour; a 3D pair on one
+        oblique plane is matched and morphed in that plane, its results in world coordinates,
+        :mod:`modalmorph.plane`).  2 on 3D input: that plane when the pair shares one, else the
+        projection onto x, y.
     scale : {'auto', 'dense', 'reduced'}
         'dense' is the method as published (one dense eigensolve over every node, or every bar
         mode); 'reduced' builds Sclaroff's element on ``nodes`` sampled nodes and carries every

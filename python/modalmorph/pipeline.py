@@ -21,6 +21,7 @@ from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
 from .geometry import Frame, fit_similarity, frame_of, mean_spacing, turn_free_diagonal
+from .plane import Plane, common_plane
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import GaussianProblem, Modes, gaussian_modes, gaussian_problem, truss_modes
 from .materials import Material
@@ -120,7 +121,8 @@ def prepare_shapes(source, target, dim: Optional[int] = None) -> tuple[Shape, Sh
     d1, d2 = infer_dim(p1, dim), infer_dim(p2, dim)
     if d1 != d2:
         raise ModalMorphError(f"the source is {d1}D and the target {d2}D; give two contours or two "
-                              "surfaces (dim=2 projects both onto their x, y plane)")
+                              "surfaces (dim=2 takes both into their common plane, or projects them "
+                              "onto x, y when they share none)")
     return _in_dim(source, d1, "source"), _in_dim(target, d1, "target")
 
 
@@ -526,16 +528,21 @@ class Morpher:
         """:func:`match`, reusing the models of the previous call when they still apply."""
         opts = make_options(**options)
         timings: dict = {}
+        plane = common_plane(source, target, opts.dim)
+        source, target = _in_plane(plane, source), _in_plane(plane, target)
         with self._solving(source, target, opts, progress, timings) as models:
             result, _ = self._match_for(models, opts, progress, timings)
         _tick(progress, 1.0, "done")
-        return replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
+        result = replace(result, info=dict(result.info, timings=timings, params=opts.to_dict()))
+        return result if plane is None else plane.match(result)
 
     def morph(self, source, target, progress: Progress = None, **options) -> Morph:
         """:func:`morph`, reusing the models and the correspondence of the previous call when
         they still apply."""
         opts = make_options(**options)
         timings: dict = {}
+        plane = common_plane(source, target, opts.dim)
+        source, target = _in_plane(plane, source), _in_plane(plane, target)
         with self._solving(source, target, opts, progress, timings) as models:
             result, mm = self._match_for(models, opts, progress, timings)
             # The goals' fit reads the models, the correspondence and modes_fraction only: a
@@ -544,7 +551,17 @@ class Morpher:
             if key != self._fit_key:
                 self._fit, self._fit_key = None, key
             morph, self._fit = _transition(models, result, mm, opts, progress, timings, self._fit)
-        return morph
+        return morph if plane is None else plane.morph(morph)
+
+
+def _in_plane(plane: Optional[Plane], shape):
+    """A shape (or point array) given in world coordinates on ``plane``, in the plane's
+    coordinates (:mod:`modalmorph.plane`); unchanged when ``plane`` is None."""
+    if plane is None:
+        return shape
+    if isinstance(shape, Shape):
+        return plane.shape(shape)
+    return plane.to_plane(np.asarray(shape, dtype=np.float64))
 
 
 def match(source, target, progress: Progress = None, **options) -> Match:

@@ -152,14 +152,17 @@ def _check_range(cells, lo: np.ndarray, hi: np.ndarray, n: int, what: str, name:
                               f"but the shape has {n} points (indices 0 to {n - 1})")
 
 
-def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
+def as_shape(obj, name: str = "shape", lines=None, polys=None, planar: bool = False) -> Shape:
     """Coerce a Shape or an (n, 2|3) array-like into a validated :class:`Shape`.
+
+    ``planar``: 3D points all in one plane are accepted (a contour on an oblique plane, read
+    before it is known whether the other shape shares its plane: :mod:`modalmorph.plane`).
 
     Raises
     ------
     ModalMorphError
         When the points are empty, too few, not finite, duplicated, or degenerate (all on one line,
-        or, in 3D, all in one plane: then the message says to use ``dim=2``).
+        or, in 3D and not ``planar``, all in one plane: then the message names the fixes).
     """
     if isinstance(obj, Shape):
         pts, lines, polys = obj.points, obj.lines, obj.polys
@@ -184,7 +187,7 @@ def as_shape(obj, name: str = "shape", lines=None, polys=None) -> Shape:
                               f"{'contour' if dim == 2 else 'surface'} more densely)")
     _check_range_of_coordinates(pts, name)
     _check_duplicates(pts, name)
-    _check_degenerate(pts, name)
+    _check_degenerate(pts, name, planar)
     return Shape(points=pts, lines=_as_index_arrays(lines, n, "lines", name),
                  polys=_as_index_arrays(polys, n, "polys", name))
 
@@ -261,16 +264,17 @@ def _check_duplicates(pts: np.ndarray, name: str) -> None:
             "(modalmorph.merge_duplicates, vtkCleanPolyData or ParaView's Clean filter)")
 
 
-def _check_degenerate(pts: np.ndarray, name: str) -> None:
+def _check_degenerate(pts: np.ndarray, name: str, planar: bool = False) -> None:
     centred = pts - pts.mean(axis=0)
     top = float(np.max(np.abs(centred)))
     s = np.linalg.svd(centred / top if top > 0 else centred, compute_uv=False)
     if s[0] == 0 or s[1] <= 1e-9 * s[0]:
         raise ModalMorphError(f"{name}: all points lie on one line; a contour or surface needs "
                               "points spread in at least two directions")
-    if pts.shape[1] == 3 and s[2] <= 1e-9 * s[0]:
-        raise ModalMorphError(f"{name}: all points lie in one plane; treat it as a 2D contour "
-                              "(dim=2 / --dim 2)")
+    if pts.shape[1] == 3 and s[2] <= 1e-9 * s[0] and not planar:
+        raise ModalMorphError(f"{name}: all points lie in one plane; a contour on an oblique plane is "
+                              "matched in that plane when the other shape lies in it too (give both "
+                              "in one plane), or dim=2 / --dim 2 projects both onto x, y")
 
 
 def merge_duplicates(points: np.ndarray, tol: float = 0.0) -> tuple[np.ndarray, np.ndarray]:

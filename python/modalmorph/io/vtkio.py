@@ -61,7 +61,9 @@ def shape_from_polydata(pd: vtkPolyData, dim: int | None = None, name: str = "sh
         raise ModalMorphError(f"{name} holds triangle strips; apply vtkTriangleFilter (ParaView: "
                               "Triangulate) first")
     d = infer_dim(pts, dim)
-    return as_shape(pts[:, :d], name=name, lines=_cells(pd.GetLines()), polys=_cells(pd.GetPolys()))
+    # A 3D contour on an oblique plane is checked with the other shape (modalmorph.plane).
+    return as_shape(pts[:, :d], name=name, lines=_cells(pd.GetLines()), polys=_cells(pd.GetPolys()),
+                    planar=True)
 
 
 def polydata_like(template: vtkPolyData, points: np.ndarray) -> vtkPolyData:

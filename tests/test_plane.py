@@ -86,3 +86,21 @@ def test_dim_2_takes_an_oblique_pair_into_its_plane_not_onto_x_y():
     np.testing.assert_array_equal(forced.frames, free.frames)
     flat = mm.morph(_lifted(S, np.eye(3), [0, 0, 4.0]), _lifted(T, np.eye(3), [0, 0, 4.0]), dim=2)
     assert np.asarray(flat.frames).shape[2] == 2 and "plane" not in flat.match.info
+
+
+def test_a_keyframe_sequence_on_an_oblique_plane_is_the_2d_sequence_carried_onto_it():
+    """ED -> ES -> a third phase -> ED given on an oblique plane: every frame on the plane, the
+    frames those of the same sequence given in 2D, carried onto the plane."""
+    S, T = dimpled_pair()
+    third = Shape(0.95 * S.points + [2.0, -1.0], S.lines)
+    turn = Rotation.from_euler("xyz", [30, 20, 10], degrees=True).as_matrix()
+    shift = np.array([5.0, 6.0, 7.0])
+    flat = mm.sequence([S, T, third], periodic=True)
+    lifted = [_lifted(k, turn, shift) for k in (S, T, third)]
+    oblique = mm.sequence(lifted, periodic=True)
+    frames = np.asarray(flat.frames)
+    carried = np.concatenate([frames, np.zeros(frames.shape[:2] + (1,))], axis=2) @ turn.T + shift
+    size = bbox_diagonal(T.points)
+    assert np.abs(np.asarray(oblique.frames) - carried).max() < 1e-7 * size
+    np.testing.assert_array_equal(oblique.keyframe_times, flat.keyframe_times)
+    assert max(oblique.metrics["keyframe_mean_distance"]) <= 0.01

@@ -554,6 +554,17 @@ class Morpher:
         return morph if plane is None else plane.morph(morph)
 
 
+def validated_pair(source, target, dim: Optional[int] = None) -> tuple[Shape, Shape]:
+    """:func:`prepare_shapes`, for a pair on one oblique plane too (:mod:`modalmorph.plane`):
+    validated in the plane's coordinates and returned in world coordinates."""
+    plane = common_plane(source, target, dim)
+    if plane is None:
+        return prepare_shapes(source, target, dim)
+    S, T = prepare_shapes(_in_plane(plane, source), _in_plane(plane, target), 2)
+    return (Shape(plane.to_world(S.points), S.lines, S.polys),
+            Shape(plane.to_world(T.points), T.lines, T.polys))
+
+
 def _in_plane(plane: Optional[Plane], shape):
     """A shape (or point array) given in world coordinates on ``plane``, in the plane's
     coordinates (:mod:`modalmorph.plane`); unchanged when ``plane`` is None."""

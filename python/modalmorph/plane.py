@@ -14,7 +14,7 @@ from typing import Optional
 import numpy as np
 
 from .results import Match, Morph
-from .shape import Shape
+from .shape import Shape, infer_dim
 
 #: Largest spread off the plane, over the largest spread in it (singular values of the centred
 #: points), of two shapes taken to share one plane: the rounding of an oblique plane's
@@ -96,7 +96,7 @@ def common_plane(source, target, dim: Optional[int]) -> Optional[Plane]:
         return None                                    # the shapes' own checks name the fault
     points = [p.astype(np.float64) for p in points]
     joint = np.vstack(points)
-    if all(np.ptp(p[:, 2]) <= 1e-12 * max(float(np.ptp(p[:, :2], axis=0).max()), 1.0) for p in points):
+    if all(infer_dim(p) == 2 for p in points):
         return None                                    # constant z: the 2D path as it is
     origin = joint.mean(axis=0)
     centred = joint - origin

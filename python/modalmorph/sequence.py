@@ -20,7 +20,7 @@ from .cells import CellLocator
 from .dynamics.quality import cell_distances, warn_folds
 from .errors import ModalMorphError, ModalMorphWarning
 from .geometry import bbox_diagonal
-from .pipeline import morph, prepare_shapes
+from .pipeline import morph, validated_pair
 from .shape import Shape
 
 Progress = Optional[Callable[[float, str], None]]
@@ -120,7 +120,7 @@ def sequence(shapes: Seq, periodic: bool = False, frames_per_segment: Optional[i
     keys = []
     for j, shape in enumerate(shapes):
         try:
-            keys.append(prepare_shapes(shapes[0], shape, dim)[1])
+            keys.append(validated_pair(shapes[0], shape, dim)[1])
         except ModalMorphError as exc:
             raise ModalMorphError(f"keyframe {j}: {exc}") from None
     first = keys[0]

@@ -68,6 +68,27 @@ def test_contour_goals_out_of_order_are_reordered_on_the_target():
     np.testing.assert_array_equal(out[untouched][:5], goals[untouched][:5])
 
 
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(20, 60), phase=st.floats(0, 1), kept=st.floats(0.6, 0.9),
+       reverse=st.booleans())
+def test_a_closed_contour_on_an_open_target_keeps_its_goals_spread(n, phase, kept, reverse):
+    """A closed source contour whose target is cut open (a fraction ``kept`` of a circle, as by
+    a field of view), goals its closest points: the goals inside the arc are already in order and
+    are kept; those across the gap bunch at the arc's ends.  Round a closed source on an open
+    target the parameter steps sum to 0, and with their sum's sign (rounding) the order ran
+    backwards about half the time and pooled every goal onto a short stretch of the target."""
+    source = Shape(_circle(n, 1.0, phase), lines=_ring(n))
+    m = 40
+    t = 2 * np.pi * kept * np.arange(m) / (m - 1)
+    arc = np.column_stack([np.cos(t), np.sin(t)])
+    line = np.arange(m)[::-1] if reverse else np.arange(m)
+    target = Shape(arc, lines=(line,))
+    goals = closest_points(target, source.points).points
+    out = fold_free_goals(source, target, goals, np.ones(n))
+    inside = closest_points(Shape(arc[[0, -1]]), goals).distance > 0.2
+    np.testing.assert_allclose(out[inside], goals[inside], atol=1e-9)
+
+
 def test_contour_order_follows_a_reversed_target_and_open_lines():
     """A target polyline running the other way round keeps the source's order reversed on it;
     an open source line on an open target stays within the target's ends."""

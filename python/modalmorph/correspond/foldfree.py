@@ -312,9 +312,9 @@ def unfolded_on_surface(points: np.ndarray, triangles: np.ndarray, goals: np.nda
                 break
             # Stalled: the source's edge vectors rebuild a sliver that the target's creases turn
             # over (a decimated label surface's thin triangle, its longest side squared 11.6 times
-            # its area against the median's 2.6, projected across a fold of the target).  Go on from the fewest met with the umbrella
-            # Laplacian (each vertex to its neighbours' mean, projected), which evens out the
-            # region's triangles instead.
+            # its area against the median's 2.6, projected across a fold of the target).  Go on
+            # from the fewest met with the umbrella Laplacian (each vertex to its neighbours'
+            # mean, projected), which evens out the region's triangles instead.
             umbrella, pull, since = True, np.zeros_like(pull), 0
             x = best.copy()
             bad = flipped(turned, oriented, x, triangles, scale)

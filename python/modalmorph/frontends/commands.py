@@ -138,8 +138,8 @@ def _stage_sequence(out: OutputSet, keyframes: list, output: Path, options: dict
     from ..io.report import sequence_report
     from ..io.vtkio import sequence_frame
     from ..sequence import sequence
-    pds, shapes, infos = _read_inputs(keyframes, [f"keyframe {i} ({path})" for i, path in enumerate(keyframes)],
-                                      options.get("dim"), labels)
+    names = [f"keyframe {i} ({path})" for i, path in enumerate(keyframes)]
+    pds, shapes, infos = _read_inputs(keyframes, names, options.get("dim"), labels)
     seq = sequence(shapes, periodic=periodic, frames_per_segment=frames_per_segment,
                    progress=progress, **options)
     locators: dict = {}

@@ -89,6 +89,24 @@ def test_a_closed_contour_on_an_open_target_keeps_its_goals_spread(n, phase, kep
     np.testing.assert_allclose(out[inside], goals[inside], atol=1e-9)
 
 
+@pytest.mark.parametrize("reverse", [False, True])
+def test_an_open_contour_whose_first_goals_snap_to_the_far_end_keeps_its_direction(reverse):
+    """An open source arc that starts in the gap of an open target arc (its first goals snap to
+    the target's far end, unexplained: confidence 0) and then runs along it: the confident goals
+    are in order and are kept, but the first few, which make room at the target's start for the
+    yielding ones (at the minimum gap).  Unweighted, the far-end goals outvoted the rest (the sum of the
+    steps is last minus first) and the order ran backwards, pooling every goal together."""
+    a = 2 * np.pi * np.r_[np.linspace(0.82, 0.88, 4), np.linspace(0.0, 0.6, 30)]
+    source = Shape(np.column_stack([np.cos(a), np.sin(a)]) * 1.05, lines=(np.arange(34),))
+    t = 2 * np.pi * 0.8 * np.arange(40) / 39
+    target = Shape(np.column_stack([np.cos(t), np.sin(t)]),
+                   lines=(np.arange(40)[::-1] if reverse else np.arange(40),))
+    goals = closest_points(target, source.points).points
+    weights = np.r_[np.zeros(4), np.ones(30)]
+    out = fold_free_goals(source, target, goals, weights)
+    np.testing.assert_allclose(out[10:], goals[10:], atol=1e-9)
+
+
 def test_contour_order_follows_a_reversed_target_and_open_lines():
     """A target polyline running the other way round keeps the source's order reversed on it;
     an open source line on an open target stays within the target's ends."""

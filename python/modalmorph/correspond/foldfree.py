@@ -209,18 +209,24 @@ def _ordered_parameters(points: np.ndarray, s: np.ndarray, w: np.ndarray, target
     edges = np.linalg.norm(np.diff(np.vstack([points, points[:1]]) if closed else points, axis=0), axis=1)
     if target.closed:
         step = np.mod(step + 0.5 * period, period) - 0.5 * period      # shortest way round
+    # The direction is the sign of the steps' sum, each step weighted by the lesser confidence
+    # of its two goals: goals the target does not explain (across a gap of an open target, where
+    # they bunch at its ends) do not vote.  Unweighted, an open Sunnybrook contour matched to
+    # another part of its target, its first three goals snapped to the target's far end, ran
+    # backwards, and every goal was pooled onto a fifth of the target.
+    vote = np.minimum(w, np.roll(w, -1)) if closed else np.minimum(w[:-1], w[1:])
     if closed and not target.closed:
         # Round a closed source on an open target (a contour cut by the field of view) the steps
-        # sum to 0, so their sum's sign was rounding: the direction is that of the steps but the
-        # jump back from one end of the target to the other (the largest), and the source is cut
-        # at that jump.  With the sign of the sum, the Sunnybrook HF slice 3 contour matched to
-        # 80 % of its target ran backwards and its goals were pooled onto a fifth of the target.
+        # sum to 0, so the jump back from one end of the target to the other (the largest) does
+        # not vote either, and the source is cut at that jump.
         jump = int(np.argmax(np.abs(step)))
-        sign = 1.0 if np.sum(step) - step[jump] >= 0 else -1.0
+        vote = vote.copy()
+        vote[jump] = 0.0
+        sign = 1.0 if np.sum(vote * step) >= 0 else -1.0
         step = sign * step
         order = (np.arange(k) + jump + 1) % k
     else:
-        sign = 1.0 if np.sum(step) >= 0 else -1.0
+        sign = 1.0 if np.sum(vote * step) >= 0 else -1.0
         step = sign * step
         order = (np.arange(k) + int(np.argmax(step)) + 1) % k if closed else np.arange(k)
     y = sign * s[order[0]] + np.concatenate([[0.0], np.cumsum(step[order[:-1]])])

@@ -19,7 +19,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 PVPYTHON, PVBATCH = Path("/usr/bin/pvpython"), Path("/usr/bin/pvbatch")
-CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "sequence")
+CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "sequence",
+          "oblique")
 REQUIRED = os.environ.get("MODALMORPH_REQUIRE_PARAVIEW") == "1"
 TIMEOUT = 120
 

@@ -21,7 +21,7 @@ import paraview.simple as simple
 from paraview.simple import GetAnimationScene, GetTimeKeeper, LoadPlugin, XMLPolyDataReader
 
 CHECKS = ("loading", "time_steps", "frames", "frame_count", "cache", "match", "bad_input", "sequence",
-          "render", "sequence_render")
+          "oblique", "render", "sequence_render")
 
 
 def shapes(work: Path) -> dict:
@@ -34,9 +34,21 @@ def shapes(work: Path) -> dict:
     pair = contour_pair(40, 36)
     nan = pair.target.points.copy()
     nan[5, 1] = np.nan
+    # The pair on an oblique plane in world coordinates (turned 30 degrees about x, then 20 about
+    # y, and moved), as a contour drawn on an oblique view is written.
+    a, b = np.radians(30.0), np.radians(20.0)
+    turn = (np.array([[np.cos(b), 0, np.sin(b)], [0, 1, 0], [-np.sin(b), 0, np.cos(b)]])
+            @ np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]]))
+
+    def oblique(shape):
+        return Shape(np.column_stack([shape.points, np.zeros(shape.n)]) @ turn.T + [5.0, -3.0, 40.0],
+                     lines=shape.lines)
+
     data = {"source": polydata_from_shape(pair.source), "target": polydata_from_shape(pair.target),
             "empty": vtkPolyData(), "nan": polydata_from_shape(Shape(nan, lines=pair.target.lines)),
-            "one_point": polydata_from_shape(Shape(pair.target.points[:1]))}
+            "one_point": polydata_from_shape(Shape(pair.target.points[:1])),
+            "oblique_source": polydata_from_shape(oblique(pair.source)),
+            "oblique_target": polydata_from_shape(oblique(pair.target))}
     paths = {}
     for name, pd in data.items():
         paths[name] = work / f"{name}.vtp"
@@ -237,6 +249,31 @@ def check_sequence(s: Session) -> None:
         keyframe = _field(frame, "Keyframe")
         assert keyframe == (list(e.keyframe_times).index(e.times[i]) if e.times[i] in e.keyframe_times
                             else -1), (i, keyframe)
+
+
+def check_oblique(s: Session) -> None:
+    """Contours on an oblique plane in world coordinates: the morph filter's frames are the
+    engine's, in world coordinates on that plane (not refused as planar, not projected onto x, y);
+    then the plain pair again."""
+    import modalmorph
+    from modalmorph.io.vtkio import read_polydata, shape_from_polydata
+    shapes = [shape_from_polydata(read_polydata(s.paths[k])) for k in ("oblique_source", "oblique_target")]
+    expected = modalmorph.morph(*shapes)
+    s.source.FileName = [str(s.paths["oblique_source"])]
+    s.target.FileName = [str(s.paths["oblique_target"])]
+    try:
+        s.morph.UpdatePipelineInformation()
+        np.testing.assert_allclose(s.morph.TimestepValues, expected.times)
+        for i in (1, len(expected.times) - 1):
+            got = _points(s.frame(float(expected.times[i])))
+            np.testing.assert_allclose(got, expected.frames[i], atol=1e-9)
+        normal = np.cross(*np.asarray(expected.match.info["plane"]["axes"]))
+        off = (got - np.asarray(expected.match.info["plane"]["origin"])) @ normal
+        assert np.abs(off).max() < 1e-9, np.abs(off).max()
+    finally:
+        s.source.FileName = [str(s.paths["source"])]
+        s.target.FileName = [str(s.paths["target"])]
+        s.morph.UpdatePipelineInformation()
 
 
 def check_sequence_render(s: Session) -> None:

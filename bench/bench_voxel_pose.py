@@ -15,7 +15,7 @@ and the CPU seconds.  Bars refuse such a surface (a vertex inside a flat patch i
 the error is printed.
 
 With VTK, the same masks' marching-cubes surfaces (``vtkDiscreteMarchingCubes``, as exported,
-and smoothed by ``vtkWindowedSincPolyDataFilter``) and three pairs of elliptical masks on one
+and smoothed by the label-image path's ``vtkWindowedSincPolyDataFilter``) and three pairs of elliptical masks on one
 pixel grid traced by ``vtkMarchingSquares`` are matched and morphed (:func:`modalmorph.morph`,
 default options) in both poses: the matched positions' and the frames' largest move, and whether
 both morphs settled at the same time.
@@ -123,32 +123,24 @@ def ellipse(axes, centre, grid=(40, 44), tilt=0.3) -> np.ndarray:
 
 
 def _image(mask: np.ndarray):
-    """A vtkImageData of a boolean grid (0 / 1 point scalars; 2D grids one slice thick)."""
-    from vtkmodules.util.numpy_support import numpy_to_vtk
-    from vtkmodules.vtkCommonDataModel import vtkImageData
-    image = vtkImageData()
-    image.SetDimensions(*(mask.shape + (1,) * (3 - mask.ndim)))
-    image.GetPointData().SetScalars(numpy_to_vtk(mask.astype(np.float32).ravel(order="F"), deep=True))
-    return image
+    """A vtkImageData of a boolean grid indexed (i, j[, k]) (2D grids one slice thick), as the
+    label-image path builds its masks' (:mod:`modalmorph.io.labels`)."""
+    from modalmorph.io.labels import _mask_image
+    return _mask_image(mask.T if mask.ndim == 3 else mask.T[None])
 
 
 def marching_cubes(mask: np.ndarray, smooth: bool) -> mm.Shape:
-    """The boundary of a 3D mask by vtkDiscreteMarchingCubes, optionally smoothed (15 iterations
-    of vtkWindowedSincPolyDataFilter, pass band 0.1)."""
-    from vtkmodules.vtkFiltersCore import vtkWindowedSincPolyDataFilter
+    """The boundary of a 3D mask by vtkDiscreteMarchingCubes, optionally smoothed by the
+    label-image path's windowed-sinc step (15 iterations, pass band 0.1)."""
     from vtkmodules.vtkFiltersGeneral import vtkDiscreteMarchingCubes
+    from modalmorph.io.labels import _smooth
     from modalmorph.io.vtkio import shape_from_polydata
     cubes = vtkDiscreteMarchingCubes()
     cubes.SetInputData(_image(mask))
     cubes.GenerateValues(1, 1, 1)
-    last = cubes
-    if smooth:
-        last = vtkWindowedSincPolyDataFilter()
-        last.SetInputConnection(cubes.GetOutputPort())
-        last.SetNumberOfIterations(15)
-        last.SetPassBand(0.1)
-    last.Update()
-    return shape_from_polydata(last.GetOutput())
+    cubes.Update()
+    surface = _smooth(cubes.GetOutput(), 15, 0.1)[0] if smooth else cubes.GetOutput()
+    return shape_from_polydata(surface)
 
 
 def marching_squares(mask: np.ndarray) -> mm.Shape:

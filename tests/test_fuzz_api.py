@@ -238,16 +238,12 @@ def test_axial_surface_of_two_parts_is_named_a_mechanism_of_disconnected_parts()
     edges leave the two free to move against each other.  The error says so and names the fixes,
     instead of suggesting quads or flat patches; Sclaroff's element, which couples every node,
     morphs the pair."""
-    from scipy.spatial import ConvexHull
+    from test_folds import _ellipsoid
 
     def nested(n1, n2, scale):
-        i = [np.arange(n) + 0.5 for n in (n1, n2)]
-        z = [1 - 2 * k / n for k, n in zip(i, (n1, n2))]
-        u = [np.column_stack([np.sqrt(1 - zz ** 2) * np.cos(np.pi * (1 + 5 ** 0.5) * k),
-                              np.sqrt(1 - zz ** 2) * np.sin(np.pi * (1 + 5 ** 0.5) * k), zz])
-             for k, zz in zip(i, z)]
-        tris = np.vstack([ConvexHull(u[0]).simplices, ConvexHull(u[1]).simplices + n1])
-        return mm.Shape(np.vstack([u[0] * [20, 16, 30], u[1] * [30, 25, 40]]) * scale, polys=tuple(tris))
+        inner, outer = _ellipsoid(n1, (2 / 3, 16 / 30, 1.0)), _ellipsoid(n2, (1.0, 25 / 30, 4 / 3))
+        tris = np.vstack([inner.triangles(), outer.triangles() + n1])
+        return mm.Shape(np.vstack([inner.points, outer.points]) * scale, polys=tuple(tris))
 
     S, T = nested(150, 200, 1.0), nested(140, 180, 0.9)
     out = _api_outcome(lambda: mm.match(S, T, element="axial"))

@@ -2,12 +2,15 @@
 direction, two labels) give surfaces that match the analytic ellipsoid in world coordinates; the
 CC0 Sunnybrook contours rasterised into a one-slice label image come back as 2D contours."""
 import json
+import sys
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 pytest.importorskip("vtkmodules")
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
 
 from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
@@ -318,12 +321,12 @@ def test_cli_morphs_two_label_images(tmp_path):
 
 
 def _phase_masks(semi_axes, size=(30, 34, 46)):
-    """(nk, nj, ni) uint8 masks (label 3) of ellipsoids of the given semi-axes (voxels) about one
-    point off the voxel centres: cardiac phases segmented on one image grid."""
-    ijk = np.stack(np.meshgrid(*[np.arange(n) for n in size], indexing="ij"), -1).astype(float)
-    centre = np.array([6.3, 6.8, 8.4]) * 30 / 14
-    return [(np.sum(((ijk - centre) / (np.asarray(a) * 30 / 14)) ** 2, -1) <= 1.0)
-            .astype(np.uint8).transpose(2, 1, 0) * 3 for a in semi_axes]
+    """(nk, nj, ni) uint8 masks (label 3) of ellipsoids of the given semi-axes (voxels, scaled by
+    30 / 14) about bench/bench_voxel_pose.py's centre (off the voxel centres, scaled alike):
+    cardiac phases segmented on one image grid."""
+    from bench_voxel_pose import CENTRE, ellipsoid
+    return [ellipsoid(np.asarray(a) * 30 / 14, size, CENTRE * 30 / 14).astype(np.uint8).transpose(2, 1, 0) * 3
+            for a in semi_axes]
 
 
 #: Semi-axes of ED, mid-systole and ES, in units of 14 / 30 voxels (bench/bench_voxel_pose.py's

@@ -21,7 +21,7 @@ from .dynamics.transition import Body, GoalFit, Transition, fit_goals, motion
 from .dynamics.quality import frame_metrics, warn_folds
 from .errors import ModalMorphError
 from .geometry import Frame, fit_similarity, frame_of, mean_spacing, turn_free_diagonal
-from .plane import Plane, common_plane
+from .plane import planar
 from .correspond.matching import ModalMatch, modal_match
 from .fem.modes import GaussianProblem, Modes, gaussian_modes, gaussian_problem, truss_modes
 from .materials import Material
@@ -528,8 +528,7 @@ class Morpher:
         """:func:`match`, reusing the models of the previous call when they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        plane = common_plane(source, target, opts.dim)
-        source, target = _in_plane(plane, source), _in_plane(plane, target)
+        plane, source, target = planar(source, target, opts.dim)
         with self._solving(source, target, opts, progress, timings) as models:
             result, _ = self._match_for(models, opts, progress, timings)
         _tick(progress, 1.0, "done")
@@ -541,8 +540,7 @@ class Morpher:
         they still apply."""
         opts = make_options(**options)
         timings: dict = {}
-        plane = common_plane(source, target, opts.dim)
-        source, target = _in_plane(plane, source), _in_plane(plane, target)
+        plane, source, target = planar(source, target, opts.dim)
         with self._solving(source, target, opts, progress, timings) as models:
             result, mm = self._match_for(models, opts, progress, timings)
             # The goals' fit reads the models, the correspondence and modes_fraction only: a
@@ -557,22 +555,11 @@ class Morpher:
 def validated_pair(source, target, dim: Optional[int] = None) -> tuple[Shape, Shape]:
     """:func:`prepare_shapes`, for a pair on one oblique plane too (:mod:`modalmorph.plane`):
     validated in the plane's coordinates and returned in world coordinates."""
-    plane = common_plane(source, target, dim)
+    plane, source, target = planar(source, target, dim)
     if plane is None:
         return prepare_shapes(source, target, dim)
-    S, T = prepare_shapes(_in_plane(plane, source), _in_plane(plane, target), 2)
-    return (Shape(plane.to_world(S.points), S.lines, S.polys),
-            Shape(plane.to_world(T.points), T.lines, T.polys))
-
-
-def _in_plane(plane: Optional[Plane], shape):
-    """A shape (or point array) given in world coordinates on ``plane``, in the plane's
-    coordinates (:mod:`modalmorph.plane`); unchanged when ``plane`` is None."""
-    if plane is None:
-        return shape
-    if isinstance(shape, Shape):
-        return plane.shape(shape)
-    return plane.to_plane(np.asarray(shape, dtype=np.float64))
+    S, T = prepare_shapes(source, target, 2)
+    return plane.world_shape(S), plane.world_shape(T)
 
 
 def match(source, target, progress: Progress = None, **options) -> Match:

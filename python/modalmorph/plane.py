@@ -14,13 +14,7 @@ from typing import Optional
 import numpy as np
 
 from .results import Match, Morph
-from .shape import Shape, infer_dim
-
-#: Largest spread off the plane, over the largest spread in it (singular values of the centred
-#: points), of two shapes taken to share one plane: the rounding of an oblique plane's
-#: coordinates (about 1e-16 of their magnitude, times the points' distance from the centroid
-#: over their spread) stays orders of magnitude below, and a real surface's thickness above.
-PLANE_RTOL = 1e-9
+from .shape import FLAT_RTOL, Shape, infer_dim, spread
 
 
 @dataclass(frozen=True)
@@ -51,9 +45,15 @@ class Plane:
         """World points (..., 3) of plane coordinates (..., 2)."""
         return self.origin + np.asarray(coords, dtype=np.float64) @ self.axes
 
-    def shape(self, shape: Shape) -> Shape:
-        """A shape on the plane in plane coordinates, with its cells."""
-        return Shape(self.to_plane(shape.points), shape.lines, shape.polys)
+    def shape(self, shape):
+        """A shape (or a point array) on the plane, in plane coordinates, with its cells."""
+        if isinstance(shape, Shape):
+            return Shape(self.to_plane(shape.points), shape.lines, shape.polys)
+        return self.to_plane(shape)
+
+    def world_shape(self, shape: Shape) -> Shape:
+        """A shape in plane coordinates, in world coordinates on the plane, with its cells."""
+        return Shape(self.to_world(shape.points), shape.lines, shape.polys)
 
     def match(self, m: Match) -> Match:
         """A match computed in plane coordinates, in world coordinates: positions on the plane,
@@ -81,9 +81,10 @@ class Plane:
 def common_plane(source, target, dim: Optional[int]) -> Optional[Plane]:
     """The plane that 3D ``source`` and ``target`` (Shapes or point arrays) both lie in, or None:
     when either is not 3D, a z = const pair (recognised as 2D already), a forced ``dim=3``, or
-    points spread off one plane (more than :data:`PLANE_RTOL` of their in-plane spread); also
-    None when the points are not finite or too few, so that the shapes' own checks report
-    them.  The axes are the joint points' two principal directions, each with its largest
+    points spread off one plane (more than :data:`modalmorph.shape.FLAT_RTOL` of their largest
+    spread, the test that refuses one planar 3D shape: an oblique plane's rounding stays orders of
+    magnitude below, a real surface's thickness above); also None when the points are not finite
+    or too few, so that the shapes' own checks report them.  The axes are the joint points' two principal directions, each with its largest
     component positive, so they do not depend on the shapes' order or numbering."""
     if dim == 3:
         return None
@@ -95,18 +96,21 @@ def common_plane(source, target, dim: Optional[int]) -> Optional[Plane]:
            or not np.all(np.isfinite(p)) for p in points):
         return None                                    # the shapes' own checks name the fault
     points = [p.astype(np.float64) for p in points]
-    joint = np.vstack(points)
     if all(infer_dim(p) == 2 for p in points):
         return None                                    # constant z: the 2D path as it is
-    origin = joint.mean(axis=0)
-    centred = joint - origin
-    top = float(np.max(np.abs(centred)))
-    if not top > 0:
+    joint = np.vstack(points)
+    _, s = spread(joint)                    # the singular values alone first: most pairs are not flat
+    if not (s[1] > FLAT_RTOL * s[0] and s[2] <= FLAT_RTOL * s[0]):
         return None
-    _, s, Vt = np.linalg.svd(centred / top, full_matrices=False)
-    if not (s[1] > PLANE_RTOL * s[0] and s[2] <= PLANE_RTOL * s[0]):
-        return None
+    origin, _, Vt = spread(joint, directions=True)
     return Plane(origin=origin, axes=_signed(Vt[:2]))
+
+
+def planar(source, target, dim: Optional[int]) -> tuple:
+    """(:func:`common_plane`, source, target): the shapes in that plane's coordinates when they
+    share one, else as given (and None)."""
+    plane = common_plane(source, target, dim)
+    return (None, source, target) if plane is None else (plane, plane.shape(source), plane.shape(target))
 
 
 def _signed(axes: np.ndarray) -> np.ndarray:

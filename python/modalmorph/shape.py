@@ -264,14 +264,32 @@ def _check_duplicates(pts: np.ndarray, name: str) -> None:
             "(modalmorph.merge_duplicates, vtkCleanPolyData or ParaView's Clean filter)")
 
 
-def _check_degenerate(pts: np.ndarray, name: str, planar: bool = False) -> None:
-    centred = pts - pts.mean(axis=0)
+#: Spread of points along a direction (a singular value of the centred points) over their largest
+#: spread, at or below which they do not extend along it: all on one line (the second) or, in 3D,
+#: in one plane (the third).
+FLAT_RTOL = 1e-9
+
+
+def spread(pts: np.ndarray, directions: bool = False) -> tuple:
+    """The centroid (dim,) of points (n, dim) and the singular values (dim,) of the points about
+    it, over their largest coordinate offset (so no unit under- or overflows); with
+    ``directions`` also the principal directions (dim, dim), one per row (the SVD's V^T)."""
+    centre = pts.mean(axis=0)
+    centred = pts - centre
     top = float(np.max(np.abs(centred)))
-    s = np.linalg.svd(centred / top if top > 0 else centred, compute_uv=False)
-    if s[0] == 0 or s[1] <= 1e-9 * s[0]:
+    scaled = centred / top if top > 0 else centred
+    if not directions:
+        return centre, np.linalg.svd(scaled, compute_uv=False)
+    _, s, Vt = np.linalg.svd(scaled, full_matrices=False)
+    return centre, s, Vt
+
+
+def _check_degenerate(pts: np.ndarray, name: str, planar: bool = False) -> None:
+    _, s = spread(pts)
+    if s[0] == 0 or s[1] <= FLAT_RTOL * s[0]:
         raise ModalMorphError(f"{name}: all points lie on one line; a contour or surface needs "
                               "points spread in at least two directions")
-    if pts.shape[1] == 3 and s[2] <= 1e-9 * s[0] and not planar:
+    if pts.shape[1] == 3 and s[2] <= FLAT_RTOL * s[0] and not planar:
         raise ModalMorphError(f"{name}: all points lie in one plane; a contour on an oblique plane is "
                               "matched in that plane when the other shape lies in it too (give both "
                               "in one plane), or dim=2 / --dim 2 projects both onto x, y")

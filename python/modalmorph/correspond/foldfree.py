@@ -215,20 +215,19 @@ def _ordered_parameters(points: np.ndarray, s: np.ndarray, w: np.ndarray, target
     # another part of its target, its first three goals snapped to the target's far end, ran
     # backwards, and every goal was pooled onto a fifth of the target.
     vote = np.minimum(w, np.roll(w, -1)) if closed else np.minimum(w[:-1], w[1:])
-    if closed and not target.closed:
-        # Round a closed source on an open target (a contour cut by the field of view) the steps
-        # sum to 0, so the jump back from one end of the target to the other (the largest) does
-        # not vote either, and the source is cut at that jump.
-        jump = int(np.argmax(np.abs(step)))
-        vote = vote.copy()
+    # Round a closed source on an open target (a contour cut by the field of view) the steps sum
+    # to 0, so the jump back from one end of the target to the other (the largest) does not vote
+    # either, and the source is cut at that jump.
+    jump = int(np.argmax(np.abs(step))) if closed and not target.closed else None
+    if jump is not None:
         vote[jump] = 0.0
-        sign = 1.0 if np.sum(vote * step) >= 0 else -1.0
-        step = sign * step
-        order = (np.arange(k) + jump + 1) % k
+    sign = 1.0 if np.sum(vote * step) >= 0 else -1.0
+    step = sign * step
+    if closed:
+        cut = int(np.argmax(step)) if jump is None else jump
+        order = (np.arange(k) + cut + 1) % k
     else:
-        sign = 1.0 if np.sum(vote * step) >= 0 else -1.0
-        step = sign * step
-        order = (np.arange(k) + int(np.argmax(step)) + 1) % k if closed else np.arange(k)
+        order = np.arange(k)
     y = sign * s[order[0]] + np.concatenate([[0.0], np.cumsum(step[order[:-1]])])
     share = edges / max(float(edges.sum()), 1e-300) * period          # uniform-spacing share
     gaps = MIN_GAP * share[order[:-1]]
